@@ -1,0 +1,1 @@
+"""The fitting core: numpy and OpenCV only, never bpy. Functions take and return arrays."""

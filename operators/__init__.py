@@ -1,0 +1,9 @@
+"""Blender operators: thin wrappers that read Blender data, call core, write Blender data.
+
+Each module lists its `classes` and exposes register()/unregister() made with
+bpy.utils.register_classes_factory; MODULES fixes the registration order.
+"""
+
+from . import io_formats
+
+MODULES = (io_formats,)

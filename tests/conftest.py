@@ -1,0 +1,35 @@
+"""Shared fixtures. Core tests need no bpy; Blender tests use `blender` (a factory-fresh scene
+with the extension registered) and run the real operators."""
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+DATA = Path(os.environ.get("CONTOUR_MOCAP_DATA", REPO.parent / "shared" / "data")).resolve()
+
+
+def data_path(*parts):
+    """A file of the third-party test data, read in place (never copied into the repository)."""
+    path = DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.fail(f"test data missing: {path} (set CONTOUR_MOCAP_DATA to the shared data folder)")
+    return path
+
+
+_registered = False
+
+
+@pytest.fixture
+def blender():
+    """bpy with an empty factory scene and the extension registered once per session."""
+    global _registered
+    import bpy
+    import contour_mocap
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if not _registered:
+        contour_mocap.register()
+        _registered = True
+    yield bpy
