@@ -1,0 +1,116 @@
+"""The one bridge between Blender rigs and the core: armature + skinned mesh -> core arrays.
+
+Everything is expressed in the armature's space (Blender's `matrix_local` of bones), which is the
+space core.skeleton and core.skinning work in.
+"""
+
+import numpy as np
+
+from ..core.errors import InputError
+from ..core.skeleton import Skeleton
+from ..core.skinning import SkinWeights
+
+
+def _matrix(blender_matrix):
+    return np.array(blender_matrix, dtype=np.float64)
+
+
+def skeleton_from_armature(armature_object):
+    """Skeleton with Blender's rest frames, rotation locks and Limit Rotation constraints."""
+    bones = armature_object.data.bones
+    if len(bones) == 0:
+        raise InputError(f"armature {armature_object.name!r} has no bones")
+    names = [bone.name for bone in bones]
+    index = {name: i for i, name in enumerate(names)}
+    pose_bones = armature_object.pose.bones
+    free_axes = np.ones((len(names), 3), bool)
+    limits = np.tile(np.array([-np.inf, np.inf]), (len(names), 3, 1))
+    orders = []
+    for i, name in enumerate(names):
+        pose_bone = pose_bones[name]
+        free_axes[i] = [not locked for locked in pose_bone.lock_rotation]
+        mode = pose_bone.rotation_mode
+        orders.append(mode if len(mode) == 3 else "XYZ")
+        for constraint in pose_bone.constraints:
+            if constraint.type == "LIMIT_ROTATION" and constraint.owner_space == "LOCAL" and not constraint.mute:
+                for axis, letter in enumerate("xyz"):
+                    if getattr(constraint, f"use_limit_{letter}"):
+                        limits[i, axis] = (getattr(constraint, f"min_{letter}"), getattr(constraint, f"max_{letter}"))
+    return Skeleton(
+        names=names,
+        parents=np.array([index[bone.parent.name] if bone.parent else -1 for bone in bones]),
+        rest=np.stack([_matrix(bone.matrix_local) for bone in bones]),
+        lengths=np.array([bone.length for bone in bones]),
+        free_axes=free_axes,
+        limits=limits,
+        euler_orders=orders,
+        deform=np.array([bone.use_deform for bone in bones]),
+    )
+
+
+def pose_basis(armature_object, skeleton):
+    """The current pose of the armature as (J,4,4) basis matrices, in the skeleton's bone order."""
+    pose_bones = armature_object.pose.bones
+    return np.stack([_matrix(pose_bones[name].matrix_basis) for name in skeleton.names])
+
+
+def mesh_to_armature(mesh_object, armature_object):
+    """4x4 taking the mesh object's local coordinates into the armature's space."""
+    return np.linalg.inv(_matrix(armature_object.matrix_world)) @ _matrix(mesh_object.matrix_world)
+
+
+def mesh_vertices(mesh, transform=None):
+    coords = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", coords)
+    coords = coords.reshape(-1, 3)
+    if transform is not None:
+        coords = coords @ transform[:3, :3].T + transform[:3, 3]
+    return coords
+
+
+def mesh_triangles(mesh):
+    mesh.calc_loop_triangles()
+    triangles = np.empty(len(mesh.loop_triangles) * 3, np.int64)
+    mesh.loop_triangles.foreach_get("vertices", triangles)
+    return triangles.reshape(-1, 3)
+
+
+def skin_weights(mesh_object, skeleton):
+    """Vertex groups named after bones, as padded sparse weights; other groups are ignored (as
+    Blender's Armature modifier ignores them)."""
+    group_to_bone = {}
+    for group in mesh_object.vertex_groups:
+        if group.name in skeleton.names:
+            group_to_bone[group.index] = skeleton.names.index(group.name)
+    if not group_to_bone:
+        raise InputError(f"mesh {mesh_object.name!r} has no vertex groups named after the armature's bones")
+    rows = []
+    for vertex in mesh_object.data.vertices:
+        rows.append([(group_to_bone[g.group], g.weight) for g in vertex.groups if g.group in group_to_bone and g.weight > 0])
+    width = max(1, max(len(row) for row in rows))
+    joints = np.zeros((len(rows), width), np.int64)
+    weights = np.zeros((len(rows), width))
+    for v, row in enumerate(rows):
+        for k, (bone, weight) in enumerate(row):
+            joints[v, k] = bone
+            weights[v, k] = weight
+    return SkinWeights(joints, weights)
+
+
+def skinned_meshes(armature_object):
+    """The mesh objects an Armature modifier binds to this armature."""
+    return [
+        obj for obj in armature_object.children_recursive
+        if obj.type == "MESH"
+        and any(m.type == "ARMATURE" and m.object == armature_object for m in obj.modifiers)
+    ]
+
+
+def evaluated_vertices(mesh_object, depsgraph, transform=None):
+    """The mesh's vertices after modifiers (Blender's skinning), optionally transformed."""
+    evaluated = mesh_object.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        return mesh_vertices(mesh, transform)
+    finally:
+        evaluated.to_mesh_clear()
