@@ -1,6 +1,6 @@
 """The installable zip: Blender's validator accepts the manifest, `tools/build_package.py` builds a
 zip holding the package and this machine's OpenCV wheel (no numpy, no dev files), and a fresh
-Blender session installs it from disk as an extension, enables it and uses it.
+Blender session installs it from disk as an extension, enables it, uses it and uninstalls it.
 
 The install runs in a separate bpy process with its own BLENDER_USER_RESOURCES, so it neither
 touches the machine's Blender settings nor clashes with the linked `contour_mocap` other tests use.
@@ -131,6 +131,13 @@ square[5:15, 5:15] = 255
 contours, _ = cv2.findContours(square, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
 facts["contour_area"] = float(cv2.contourArea(contours[0]))
 facts["linked_package_imported"] = "contour_mocap" in sys.modules
+
+repo_index = [repo.module for repo in bpy.context.preferences.extensions.repos].index("user_default")
+facts["uninstall"] = sorted(bpy.ops.extensions.package_uninstall(
+    repo_index=repo_index, pkg_id="contour_mocap"))
+facts["enabled_after_uninstall"] = module_name in bpy.context.preferences.addons
+site = Path(cv2.__file__).parent.parent
+facts["wheel_site_after_uninstall"] = sorted(p.name for p in site.iterdir()) if site.exists() else []
 print("FACTS " + json.dumps(facts))
 '''
 
@@ -163,3 +170,9 @@ def test_zip_installs_as_an_extension_and_its_bundled_opencv_runs(host_zip, tmp_
     assert not Path(facts["numpy_file"]).resolve().is_relative_to(extensions.resolve())
     assert not list(wheel_site.glob("numpy*"))
     assert facts["contour_area"] == 81.0  # a 10x10 square's outline through pixel centres
+
+    # Uninstalling disables it and removes the unpacked wheel and the package.
+    assert facts["uninstall"] == ["FINISHED"]
+    assert not facts["enabled_after_uninstall"]
+    assert facts["wheel_site_after_uninstall"] == []
+    assert not installed.exists()

@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 import tomllib
+import zipfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -212,7 +213,9 @@ def main(argv=None):
         print(f"build_package: error: {error}", file=sys.stderr)
         return 1
     for path in zips:
-        print(f"{path}  {path.stat().st_size / 1e6:.1f} MB")
+        with zipfile.ZipFile(path) as archive:
+            count = len(archive.namelist())
+        print(f"{path}  {path.stat().st_size / 1e6:.1f} MB, {count} files")
     print(f"built {len(zips)} zip(s) in {time.perf_counter() - start:.1f} s")
     return 0
 
