@@ -13,6 +13,7 @@ manifest's `[build] paths_exclude_pattern` decides which staged files stay out o
 
 import argparse
 import importlib.util
+import json
 import os
 import platform
 import re
@@ -111,6 +112,11 @@ def package_files(repo=REPO):
     return [p for p in paths if (repo / p).is_file() and p != MANIFEST]
 
 
+def _toml_list(items):
+    """A TOML array of strings (JSON string syntax is valid TOML for these plain names)."""
+    return "[" + ", ".join(json.dumps(item) for item in items) + "]"
+
+
 def manifest_with_wheels(text, platforms, wheels):
     """The manifest text with top-level `platforms` and `wheels` keys inserted before its first
     table (the keys must not sit inside `[build]`)."""
@@ -121,10 +127,9 @@ def manifest_with_wheels(text, platforms, wheels):
     lines = text.splitlines(keepends=True)
     first_table = next((i for i, line in enumerate(lines) if line.lstrip().startswith("[")),
                        len(lines))
-    quoted = lambda items: ", ".join(f'"{item}"' for item in items)  # noqa: E731
     generated = ["# Written by tools/build_package.py.\n",
-                 f"platforms = [{quoted(platforms)}]\n",
-                 f"wheels = [{quoted(wheels)}]\n", "\n"]
+                 f"platforms = {_toml_list(platforms)}\n",
+                 f"wheels = {_toml_list(wheels)}\n", "\n"]
     result = "".join(lines[:first_table] + generated + lines[first_table:])
     tomllib.loads(result)
     return result
@@ -184,7 +189,10 @@ def build(platforms, output_dir, cache_dir, stage_dir, offline=False):
 
 
 def parse_platforms(value):
-    names = [host_platform() if name == "host" else name for name in value.split(",") if name]
+    try:
+        names = [host_platform() if name == "host" else name for name in value.split(",") if name]
+    except BuildError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
     unknown = sorted(set(names) - set(PLATFORM_TAGS))
     if unknown or not names:
         raise argparse.ArgumentTypeError(
