@@ -289,10 +289,12 @@ class _Reader:
                 if toks:
                     raise self.error(n, toks[0][1], "nothing after 'end'", toks[0][0])
                 bone = self.bone(block[0], block[1], n)
+                name_line, _, _, name_tokens = next(r for r in block[1] if r[1] == "name")
+                name_col = name_tokens[0][1]
                 if bone.name in names:
-                    raise self.error(block[0], 0, f"a unique bone name ('{bone.name}' is "
-                                     f"already defined at line {names[bone.name]})", bone.name)
-                names[bone.name] = block[0]
+                    raise self.error(name_line, name_col, f"a new bone name ('{bone.name}' is "
+                                     f"already named at line {names[bone.name]})", bone.name)
+                names[bone.name] = name_line
                 bones.append(bone)
                 block = None
             else:
