@@ -240,7 +240,9 @@ class _Reader:
         if rest:
             raise self.error(line, rest[0][1], "the root fields on the lines below", rest[0][0])
         found = {}
+        last = line
         for n, key, kcol, toks in self.fields(body):
+            last = n
             if key in found:
                 raise self.error(n, kcol, f"one root '{key}' (first at line {found[key][0]})", key)
             if key == "order":
@@ -268,7 +270,6 @@ class _Reader:
             else:
                 raise self.error(n, kcol, "a root field (order, axis, position, orientation)", key)
             found[key] = (n, value)
-        last = body[-1][0] if body else line
         for key in ("order", "axis", "position", "orientation"):
             if key not in found:
                 raise self.error(last, 0, f"the root '{key}'", "end of :root")
@@ -414,7 +415,7 @@ class _Reader:
             elif key == "end":
                 if toks:
                     raise self.error(n, toks[0][1], "nothing after 'end'", toks[0][0])
-                state = "after"
+                state, end_line = "after", n
             else:
                 parent = ROOT if key == ROOT else raw_key
                 if parent != ROOT and parent not in known:
@@ -435,8 +436,7 @@ class _Reader:
             raise self.eof("'begin' of the hierarchy")
         if state == "inside":
             raise self.eof("'end' of the hierarchy")
-        last = body[-1][0] if body else line
-        self.check_tree(parent_of, bones, last)
+        self.check_tree(parent_of, bones, end_line)
         return hierarchy
 
     def check_tree(self, parent_of, bones, last_line):

@@ -296,3 +296,9 @@ def test_undecodable_bytes_still_give_parse_errors(tmp_path):
     with pytest.raises(ParseError) as caught:
         read_asf(path)
     assert caught.value.path == str(path)
+
+
+def test_missing_root_field_reported_at_the_end_of_root():
+    text = edit(cmu_text(), "   orientation 0 0 0 \n", "")
+    error = parse_error(text)
+    assert "'orientation'" in error.expected and error.line == line_of(text, "   position 0 0 0")
