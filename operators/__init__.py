@@ -5,5 +5,6 @@ bpy.utils.register_classes_factory; MODULES fixes the registration order.
 """
 
 from . import io_formats
+from . import camera
 
-MODULES = (io_formats,)
+MODULES = (io_formats, camera,)
