@@ -1,0 +1,278 @@
+"""Subject segmentation: GrabCut propagated frame to frame from artist-checked key frames.
+
+Each frame starts from the previous frame's mask moved along the optical flow (segment_flow).
+That moved mask becomes GrabCut's trimap: sure subject well inside (where the key frames'
+colours agree), sure background well outside, probable in a band around the edge. GrabCut runs
+on a crop around the subject at a working scale, with the subject's colour model frozen to the
+one learned on key frames (segment_colour) and the background's learned from the frame itself.
+The cut is cleaned (specks, holes, pieces far from the moved mask) and flagged when the subject
+looks lost. Key frames (the first frame, the artist's corrections) replace the cut outright.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .errors import InputError
+from .segment_colour import ColourModel
+from .segment_flow import MaskWarper
+
+
+@dataclass(frozen=True)
+class SegmentSettings:
+    """Tuning of the propagation; radii are in pixels of the working scale."""
+
+    work_scale: float = 0.5         # GrabCut and flow run at this fraction of the frame size
+    inner_radius: int = 6           # sure subject: the moved mask eroded by this much
+    outer_radius: int = 10          # sure background: beyond the moved mask dilated by this much
+    colour_confidence: float = 2.0  # |log ratio| past which the band takes the colour's side
+    keep: str = "overlapping"       # "overlapping": pieces mostly inside the moved mask; "largest"
+    fill_holes: bool = True
+    max_hole_fraction: float = 0.02  # holes larger than this fraction of the frame stay open
+    lost_shrink: float = 0.3        # cut smaller than this fraction of the moved mask: lost
+    jump_fraction: float = 0.5      # centroid moved more than this times the subject's size: lost
+    flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST
+
+    def __post_init__(self):
+        if not 0.1 <= self.work_scale <= 1.0:
+            raise InputError(f"work_scale must be within 0.1..1, got {self.work_scale}")
+        if self.keep not in ("overlapping", "largest"):
+            raise InputError(f"keep must be 'overlapping' or 'largest', got {self.keep!r}")
+        if self.inner_radius < 1 or self.outer_radius < 1:
+            raise InputError("inner_radius and outer_radius must be at least 1 pixel")
+
+
+@dataclass
+class FrameMask:
+    """The result for one frame: full-size bool masks, and why the frame was flagged, if it was."""
+
+    index: int
+    mask: np.ndarray
+    translation: np.ndarray  # mask without the excluded region (e.g. the tail)
+    key: bool = False
+    flag: str = ""           # empty when the frame looks fine
+
+    @property
+    def flagged(self):
+        return bool(self.flag)
+
+
+def check_key_mask(mask, shape, what="the first frame's mask"):
+    """A usable key mask as bool, or an InputError saying what is wrong with it."""
+    mask = np.asarray(mask)
+    if mask.ndim == 3:
+        mask = mask[..., 0] if mask.shape[2] < 3 else mask[..., :3].max(axis=2)
+    if mask.shape != tuple(shape[:2]):
+        raise InputError(
+            f"{what} is {mask.shape[1]}x{mask.shape[0]} but the frames are {shape[1]}x{shape[0]}")
+    mask = mask > (127 if mask.dtype == np.uint8 else 0.5)
+    area = int(mask.sum())
+    if area == 0:
+        raise InputError(f"{what} is empty: it marks no subject pixel")
+    if area > 0.99 * mask.size:
+        raise InputError(f"{what} covers the whole frame: it leaves no background to learn from")
+    return mask
+
+
+def _disc(radius):
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def cut(image, prior, colour, settings):
+    """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool."""
+    height, width = prior.shape
+    prior8 = prior.astype(np.uint8)
+    inner = cv2.erode(prior8, _disc(settings.inner_radius)) > 0
+    outer = cv2.dilate(prior8, _disc(settings.outer_radius)) > 0
+    rows = np.flatnonzero(outer.any(axis=1))
+    cols = np.flatnonzero(outer.any(axis=0))
+    margin = 8
+    y0, y1 = max(rows[0] - margin, 0), min(rows[-1] + margin + 1, height)
+    x0, x1 = max(cols[0] - margin, 0), min(cols[-1] + margin + 1, width)
+    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
+    prior_c, inner_c, outer_c = prior[y0:y1, x0:x1], inner[y0:y1, x0:x1], outer[y0:y1, x0:x1]
+    ratio = colour.log_ratio(crop)
+    labels = np.full(prior_c.shape, cv2.GC_BGD, np.uint8)
+    labels[outer_c] = cv2.GC_PR_BGD
+    labels[prior_c] = cv2.GC_PR_FGD
+    band = outer_c & ~inner_c
+    confident = settings.colour_confidence
+    labels[band & (ratio > confident)] = cv2.GC_PR_FGD
+    labels[band & (ratio < -confident)] = cv2.GC_PR_BGD
+    labels[inner_c & (ratio > 0)] = cv2.GC_FGD
+    is_subject = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    if is_subject.all() or not is_subject.any():
+        return prior
+    # The background GMM comes from this frame's own surroundings (it changes as the camera
+    # moves); the subject's is the key frames' one, frozen.
+    background_gmm = np.zeros((1, 65))
+    scratch_gmm = np.zeros((1, 65))
+    cv2.grabCut(crop, labels.copy(), None, background_gmm, scratch_gmm, 0, cv2.GC_INIT_WITH_MASK)
+    cv2.grabCut(crop, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
+    result = np.zeros((height, width), bool)
+    result[y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    return result
+
+
+def clean(mask, anchor, settings):
+    """Drop specks and pieces away from `anchor` (bool), fill small holes."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if count <= 1:
+        return mask
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    inside = np.bincount(labels[anchor], minlength=count)[1:]
+    if settings.keep == "largest":
+        keep = np.zeros(count - 1, bool)
+        keep[np.argmax(areas)] = True
+    else:
+        keep = (inside >= 0.5 * areas) & (areas >= 0.05 * areas.max())
+        keep[np.argmax(inside)] = True
+    mask = np.isin(labels, 1 + np.flatnonzero(keep))
+    if settings.fill_holes:
+        mask = fill_holes(mask, settings.max_hole_fraction)
+    return mask
+
+
+def fill_holes(mask, max_fraction):
+    """Background pieces enclosed by the subject and smaller than max_fraction of the frame."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
+    height, width = mask.shape
+    x, y, w, h, area = (stats[1:, i] for i in range(5))
+    enclosed = (x > 0) & (y > 0) & (x + w < width) & (y + h < height) & (area < max_fraction * mask.size)
+    if not enclosed.any():
+        return mask
+    return mask | np.isin(labels, 1 + np.flatnonzero(enclosed))
+
+
+def _centroid(mask):
+    ys, xs = np.nonzero(mask)
+    return np.array([xs.mean(), ys.mean()])
+
+
+def lost_reason(result, prior, frame_shape, key_area, settings):
+    """Why the cut of a frame cannot be trusted ('' when it can); all masks at one scale."""
+    area, prior_area = int(result.sum()), int(prior.sum())
+    if prior_area == 0:
+        return "subject lost: the moved mask left the frame or vanished"
+    if area < settings.lost_shrink * prior_area:
+        return "subject lost: the cut shrank to almost nothing"
+    size = np.sqrt(prior_area)
+    if np.linalg.norm(_centroid(result) - _centroid(prior)) > settings.jump_fraction * size:
+        return "subject lost: the mask jumped"
+    on_edge = result[0].any() or result[-1].any() or result[:, 0].any() or result[:, -1].any()
+    if on_edge and area < 0.5 * key_area:
+        return "subject leaving the frame"
+    return ""
+
+
+class Propagator:
+    """Segments frames in order, each from the one before; key frames reset it.
+
+    Holds only the previous frame at the working scale, so memory does not grow with the clip.
+    """
+
+    def __init__(self, frame_shape, settings=SegmentSettings()):
+        self.settings = settings
+        self.frame_shape = tuple(frame_shape[:2])
+        height, width = self.frame_shape
+        self.work_shape = (max(int(round(height * settings.work_scale)), 8),
+                           max(int(round(width * settings.work_scale)), 8))
+        self._warper = MaskWarper(self.work_shape, settings.flow_preset)
+        self._colour = ColourModel()
+        self._grey = None
+        self._mask = None       # float32 0..1, working scale
+        self._excluded = None   # float32 0..1, working scale
+        self._key_area = 0
+
+    def _small(self, image, interpolation=cv2.INTER_AREA):
+        return cv2.resize(image, self.work_shape[::-1], interpolation=interpolation)
+
+    def _full(self, small):
+        full = cv2.resize(small.astype(np.float32), self.frame_shape[::-1], interpolation=cv2.INTER_LINEAR)
+        return full > 0.5
+
+    def _check_frame(self, index, image):
+        if image is None or image.ndim != 3 or image.shape[:2] != self.frame_shape:
+            got = "nothing" if image is None else f"{image.shape[1]}x{image.shape[0]}"
+            raise InputError(f"frame {index} is {got}, expected {self.frame_shape[1]}x{self.frame_shape[0]}")
+
+    def key(self, index, image, mask, excluded=None):
+        """An artist-checked frame: its mask is taken as is and teaches the colour model."""
+        self._check_frame(index, image)
+        mask = check_key_mask(mask, self.frame_shape, f"the mask of key frame {index}")
+        small = self._small(image)
+        small_mask = self._small(mask.astype(np.float32))
+        self._colour.learn(small, small_mask > 0.5)
+        self._grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+        self._mask = small_mask
+        self._key_area = float((small_mask > 0.5).sum())
+        if excluded is not None:
+            excluded = np.asarray(excluded)
+            if excluded.shape[:2] != self.frame_shape:
+                raise InputError(f"the excluded region of frame {index} is not the frame's size")
+            self._excluded = self._small((excluded > 0).astype(np.float32))
+        translation = mask if self._excluded is None else mask & ~self._full(self._excluded)
+        return FrameMask(index, mask, translation, key=True)
+
+    def step(self, index, image):
+        """Segment the next frame from the previous one."""
+        if self._mask is None:
+            raise InputError("segmentation needs a key frame (a first mask) before propagating")
+        self._check_frame(index, image)
+        small = self._small(image)
+        grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+        moved = [self._mask] if self._excluded is None else [self._mask, self._excluded]
+        moved = self._warper.warp(self._grey, grey, *moved)
+        prior = moved[0] > 0.5
+        if not prior.any():
+            result, reason = prior, lost_reason(prior, prior, self.work_shape, self._key_area, self.settings)
+            carried = self._mask  # hold the last position: the subject may come back
+        else:
+            result = cut(small, prior, self._colour, self.settings)
+            anchor = cv2.dilate(prior.astype(np.uint8), _disc(2)) > 0
+            result = clean(result, anchor, self.settings)
+            reason = lost_reason(result, prior, self.work_shape, self._key_area, self.settings)
+            if reason.startswith("subject lost"):
+                result = prior  # the moved mask is a better guess than a collapsed cut
+            carried = result.astype(np.float32)
+        self._grey = grey
+        self._mask = carried
+        full = self._full(result)
+        translation = full
+        if self._excluded is not None:
+            self._excluded = moved[1]
+            translation = full & ~self._full(self._excluded)
+        return FrameMask(index, full, translation, flag=reason)
+
+
+def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_next_key=False,
+              progress=None, total=None):
+    """Yield a FrameMask for each (index, image) of `frames`, in order.
+
+    `keys` maps frame index -> artist-checked mask; the first frame must be one. `excluded`
+    maps key frame index -> a region left out of the translation mask (the tail), carried along
+    with the subject. With `until_next_key` the run stops before the next key frame after the
+    first (re-propagating a correction leaves the frames from the next correction on alone).
+    Stopping early is the caller's: stop iterating, everything yielded is final.
+    """
+    excluded = excluded or {}
+    propagator = None
+    for count, (index, image) in enumerate(frames):
+        if propagator is None:
+            if index not in keys:
+                raise InputError(f"the first frame to segment ({index}) has no mask to start from")
+            if image is None or np.asarray(image).ndim != 3:
+                raise InputError(f"frame {index} is not a colour image")
+            propagator = Propagator(image.shape, settings)
+        elif until_next_key and index in keys:
+            return
+        if index in keys:
+            result = propagator.key(index, image, keys[index], excluded.get(index))
+        else:
+            result = propagator.step(index, image)
+        yield result
+        if progress is not None:
+            progress(count + 1, total)
+    if propagator is None:
+        raise InputError("there are no frames to segment")

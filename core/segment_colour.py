@@ -1,0 +1,48 @@
+"""What the subject and its surroundings look like, learned only from artist-checked frames.
+
+Relearning colours from each propagated mask lets a small error feed itself (background that
+leaked in becomes "subject colour"). The subject's model here is fitted on key frames only
+(the first frame and the corrections), and kept while propagating.
+"""
+
+import cv2
+import numpy as np
+
+_BINS = 16  # per BGR channel: 4096 colour bins
+_SHIFT = 4  # 256 / 16
+
+
+def _bin_index(image):
+    q = (image >> _SHIFT).astype(np.int32)
+    return (q[..., 0] * _BINS + q[..., 1]) * _BINS + q[..., 2]
+
+
+class ColourModel:
+    """A colour histogram ratio (subject vs background) and GrabCut's subject GMM, from key frames.
+
+    Histogram counts accumulate over the key frames learned; the GMM is the latest key frame's,
+    the form cv2.grabCut takes as a frozen model (1x65 float64).
+    """
+
+    def __init__(self):
+        self._subject = np.ones(_BINS ** 3)
+        self._background = np.ones(_BINS ** 3)
+        self.log_ratio_table = np.zeros(_BINS ** 3, np.float32)
+        self.subject_gmm = None
+
+    def learn(self, image, mask):
+        """Add one artist-checked frame (BGR uint8, bool mask of the same size)."""
+        bins = _bin_index(image)
+        self._subject += np.bincount(bins[mask], minlength=_BINS ** 3)
+        self._background += np.bincount(bins[~mask], minlength=_BINS ** 3)
+        ratio = np.log(self._subject / self._subject.sum()) - np.log(self._background / self._background.sum())
+        self.log_ratio_table = ratio.astype(np.float32)
+        labels = np.where(mask, cv2.GC_FGD, cv2.GC_BGD).astype(np.uint8)
+        background_gmm = np.zeros((1, 65))
+        subject_gmm = np.zeros((1, 65))
+        cv2.grabCut(image, labels, None, background_gmm, subject_gmm, 0, cv2.GC_INIT_WITH_MASK)
+        self.subject_gmm = subject_gmm
+
+    def log_ratio(self, image):
+        """Per pixel log p(colour | subject) - log p(colour | background)."""
+        return self.log_ratio_table[_bin_index(image)]
