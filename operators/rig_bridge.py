@@ -75,13 +75,14 @@ def mesh_triangles(mesh):
     return triangles.reshape(-1, 3)
 
 
-def skin_weights(mesh_object, skeleton):
-    """Vertex groups named after bones, as padded sparse weights; other groups are ignored (as
-    Blender's Armature modifier ignores them)."""
+def skin_weights(mesh_object, bone_names):
+    """Vertex groups named after `bone_names`, as padded sparse weights indexing that list; other
+    groups are ignored (as Blender's Armature modifier ignores them)."""
+    bone_names = list(bone_names)
     group_to_bone = {}
     for group in mesh_object.vertex_groups:
-        if group.name in skeleton.names:
-            group_to_bone[group.index] = skeleton.names.index(group.name)
+        if group.name in bone_names:
+            group_to_bone[group.index] = bone_names.index(group.name)
     if not group_to_bone:
         raise InputError(f"mesh {mesh_object.name!r} has no vertex groups named after the armature's bones")
     rows = []
@@ -114,3 +115,40 @@ def evaluated_vertices(mesh_object, depsgraph, transform=None):
         return mesh_vertices(mesh, transform)
     finally:
         evaluated.to_mesh_clear()
+
+
+def create_skinned_mesh(context, name, vertices, triangles, armature_object):
+    """A mesh object from arrays (armature space), parented to the armature with an Armature modifier."""
+    import bpy
+
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(vertices))
+    mesh.vertices.foreach_set("co", np.asarray(vertices, np.float32).ravel())
+    mesh.loops.add(len(triangles) * 3)
+    mesh.loops.foreach_set("vertex_index", np.asarray(triangles, np.int32).ravel())
+    mesh.polygons.add(len(triangles))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, len(triangles) * 3, 3, dtype=np.int32))
+    mesh.polygons.foreach_set("loop_total", np.full(len(triangles), 3, np.int32))
+    mesh.update()
+    mesh.validate()
+    obj = bpy.data.objects.new(name, mesh)
+    context.collection.objects.link(obj)
+    obj.parent = armature_object
+    modifier = obj.modifiers.new("Armature", "ARMATURE")
+    modifier.object = armature_object
+    return obj
+
+
+def set_vertex_groups(mesh_object, bone_names, skin):
+    """Replace the mesh's vertex groups for `bone_names` with the padded weights `skin`."""
+    for name in bone_names:
+        group = mesh_object.vertex_groups.get(name)
+        if group is not None:
+            mesh_object.vertex_groups.remove(group)
+    groups = {}
+    for v, (joints, weights) in enumerate(zip(skin.joints, skin.weights)):
+        for joint, weight in zip(joints, weights):
+            if weight > 0:
+                name = bone_names[joint]
+                group = groups.get(name) or groups.setdefault(name, mesh_object.vertex_groups.new(name=name))
+                group.add([v], float(weight), "REPLACE")

@@ -52,7 +52,7 @@ def test_core_skinning_equals_blender(blender, parts, action_name):
         for mesh_object in meshes:
             to_armature = bridge.mesh_to_armature(mesh_object, armature)
             rest = bridge.mesh_vertices(mesh_object.data, to_armature)
-            weights = bridge.skin_weights(mesh_object, skeleton)
+            weights = bridge.skin_weights(mesh_object, skeleton.names)
             core = linear_blend_skinning(rest, weights, matrices, deform=skeleton.deform)
             expected = bridge.evaluated_vertices(mesh_object, depsgraph, to_armature)
             model_size = np.ptp(expected, axis=0).max()
