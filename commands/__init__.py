@@ -1,4 +1,6 @@
 """Headless commands. Each module defines NAME, HELP, add_arguments(parser) and run(args) -> int;
 COMMANDS fixes the order in which `--help` lists them."""
 
-COMMANDS = ()
+from . import segment, solve
+
+COMMANDS = (solve, segment)

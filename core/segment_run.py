@@ -1,0 +1,77 @@
+"""One segmentation run from a frame source into a mask cache, one frame per step.
+
+Shared by the headless command, the operator's modal loop (one step per timer tick, Esc stops)
+and its synchronous path. Masks are staged while the run goes; `finish()` commits what is done
+(also after an early stop), `abort()` or any error drops it, so a failed run overwrites nothing.
+"""
+
+import time
+
+from .errors import InputError
+from .segment import SegmentSettings, propagate
+
+TRANSLATION_FOLDER = "translation"  # masks without the excluded region (e.g. the tail)
+
+
+class SegmentRun:
+    """Segments source frames start..end (inclusive) into `cache`, from the key masks given.
+
+    `keys` maps frame index -> bool mask; the start frame must be one. With `until_next_key`
+    the run stops before the next key frame (re-propagating a correction). `store_keys` also
+    writes the key masks into the cache's keys folder (the operator's record of corrections).
+    """
+
+    def __init__(self, source, cache, keys, start=0, end=None, settings=SegmentSettings(),
+                 excluded=None, until_next_key=False, store_keys=False):
+        if len(source) == 0:
+            raise InputError("the clip has no frames")
+        self.source = source
+        self.cache = cache
+        self.start = start
+        self.end = len(source) - 1 if end is None else min(end, len(source) - 1)
+        if self.start < 0 or self.start > self.end:
+            raise InputError(f"frame range {start}..{end} is outside the clip's frames 0..{len(source) - 1}")
+        if start not in keys:
+            raise InputError(f"the start frame {start} has no mask to start from")
+        self.total = self.end - self.start + 1
+        self.done = 0
+        self.flagged = []
+        self.reasons = {}
+        self._store_keys = store_keys
+        self._excluded = excluded
+        frames = ((index, image) for index, _, image in source.frames(self.start, self.end))
+        self._results = propagate(frames, keys, settings, excluded=excluded, until_next_key=until_next_key)
+        self._started = time.perf_counter()
+        cache.begin()
+
+    def step(self):
+        """Segment one more frame; False once the range (or the stretch to the next key) is done."""
+        try:
+            result = next(self._results, None)
+            if result is None:
+                return False
+            name = self.source.names[result.index]
+            self.cache.stage(name, result.mask)
+            if result.key and self._store_keys:
+                self.cache.stage(name, result.mask, keys=True)
+            if self._excluded:
+                self.cache.stage(name, result.translation, subfolder=TRANSLATION_FOLDER)
+            if result.flagged:
+                self.flagged.append(result.index)
+                self.reasons[result.index] = result.flag
+            self.done += 1
+            return True
+        except BaseException:
+            self.abort()
+            raise
+
+    def finish(self):
+        """Commit the finished frames; returns the run's summary."""
+        self.cache.commit()
+        seconds = time.perf_counter() - self._started
+        return {"frames": self.done, "seconds": round(seconds, 3),
+                "fps": round(self.done / seconds, 2) if seconds > 0 else 0.0, "flagged": self.flagged}
+
+    def abort(self):
+        self._results.close()
+        self.cache.discard()
