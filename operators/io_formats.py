@@ -11,8 +11,10 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from ..core.amc import read_amc, write_amc
 from ..core.asf import read_asf, write_asf
 from ..core.asf_rig import amc_basis, basis_to_amc
-from ..core.errors import ContourMocapError
-from . import asf_armature
+from ..core.errors import ContourMocapError, InputError
+from ..core.skinning import SkinWeights
+from ..core.wgt import SkinWeightsFile, read_wgt, write_wgt
+from . import asf_armature, rig_bridge
 
 
 def _active_asf_armature(context):
@@ -149,14 +151,111 @@ class CONTOUR_MOCAP_OT_export_amc(bpy.types.Operator, ExportHelper):
         return {"FINISHED"}
 
 
+def _armature_for_mesh(context, mesh_object):
+    """The armature a mesh's weights belong to: a selected armature, else the mesh's parent or
+    Armature modifier target."""
+    for obj in context.selected_objects:
+        if obj.type == "ARMATURE":
+            return obj
+    if mesh_object.parent is not None and mesh_object.parent.type == "ARMATURE":
+        return mesh_object.parent
+    for modifier in mesh_object.modifiers:
+        if modifier.type == "ARMATURE" and modifier.object is not None:
+            return modifier.object
+    return None
+
+
+def _active_mesh(context):
+    obj = context.active_object
+    return obj if obj is not None and obj.type == "MESH" else None
+
+
+class CONTOUR_MOCAP_OT_import_wgt(bpy.types.Operator, ImportHelper):
+    """Import WGT skin weights onto the active mesh as vertex groups of the selected (or parent) armature"""
+    bl_idname = "contour_mocap.import_wgt"
+    bl_label = "Import Skin Weights (.wgt)"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filename_ext = ".wgt"
+    filter_glob: StringProperty(default="*.wgt", options={"HIDDEN"})
+    renormalize: BoolProperty(
+        name="Renormalize", default=False,
+        description="Divide each vertex's weights by their sum instead of rejecting sums other than 1",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        mesh_object = _active_mesh(context)
+        if mesh_object is None or _armature_for_mesh(context, mesh_object) is None:
+            cls.poll_message_set("Make a mesh active and select the armature its weights belong to")
+            return False
+        return True
+
+    def execute(self, context):
+        mesh_object = _active_mesh(context)
+        armature = _armature_for_mesh(context, mesh_object)
+        bones = [bone.name for bone in armature.data.bones]
+        try:
+            weights = read_wgt(self.filepath, joints=bones, vertex_count=len(mesh_object.data.vertices),
+                               renormalize=self.renormalize)
+        except ContourMocapError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        rig_bridge.set_vertex_groups(mesh_object, weights.joints, SkinWeights(weights.indices, weights.weights))
+        if mesh_object.parent is not armature:
+            world = mesh_object.matrix_world.copy()
+            mesh_object.parent = armature
+            mesh_object.matrix_world = world
+        if not any(m.type == "ARMATURE" and m.object is armature for m in mesh_object.modifiers):
+            mesh_object.modifiers.new("Armature", "ARMATURE").object = armature
+        self.report({"INFO"}, f"Weighted {len(mesh_object.data.vertices)} vertices to {len(weights.joints)} bones")
+        return {"FINISHED"}
+
+
+class CONTOUR_MOCAP_OT_export_wgt(bpy.types.Operator, ExportHelper):
+    """Export the active mesh's vertex groups named after its armature's bones as WGT skin weights"""
+    bl_idname = "contour_mocap.export_wgt"
+    bl_label = "Export Skin Weights (.wgt)"
+
+    filename_ext = ".wgt"
+    filter_glob: StringProperty(default="*.wgt", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        mesh_object = _active_mesh(context)
+        if mesh_object is None or _armature_for_mesh(context, mesh_object) is None:
+            cls.poll_message_set("Make a skinned mesh active")
+            return False
+        return True
+
+    def execute(self, context):
+        mesh_object = _active_mesh(context)
+        armature = _armature_for_mesh(context, mesh_object)
+        bones = [bone.name for bone in armature.data.bones if bone.use_deform]
+        try:
+            skin = rig_bridge.skin_weights(mesh_object, bones)
+            unweighted = int((skin.weights.sum(axis=1) <= 0).sum())
+            if unweighted:
+                raise InputError(f"{unweighted} vertices of {mesh_object.name!r} have no weight on any bone")
+            normalized, _ = skin.normalized()
+            write_wgt(SkinWeightsFile(bones, skin.joints, normalized), self.filepath)
+        except (ContourMocapError, OSError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Wrote {self.filepath}")
+        return {"FINISHED"}
+
+
 def menu_import(self, context):
     self.layout.operator(CONTOUR_MOCAP_OT_import_asf.bl_idname, text="Acclaim Skeleton (.asf)")
     self.layout.operator(CONTOUR_MOCAP_OT_import_amc.bl_idname, text="Acclaim Motion (.amc)")
+    self.layout.operator(CONTOUR_MOCAP_OT_import_wgt.bl_idname, text="Skin Weights (.wgt)")
 
 
 def menu_export(self, context):
     self.layout.operator(CONTOUR_MOCAP_OT_export_asf.bl_idname, text="Acclaim Skeleton (.asf)")
     self.layout.operator(CONTOUR_MOCAP_OT_export_amc.bl_idname, text="Acclaim Motion (.amc)")
+    self.layout.operator(CONTOUR_MOCAP_OT_export_wgt.bl_idname, text="Skin Weights (.wgt)")
 
 
 classes = (
@@ -164,6 +263,8 @@ classes = (
     CONTOUR_MOCAP_OT_import_amc,
     CONTOUR_MOCAP_OT_export_asf,
     CONTOUR_MOCAP_OT_export_amc,
+    CONTOUR_MOCAP_OT_import_wgt,
+    CONTOUR_MOCAP_OT_export_wgt,
 )
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 

@@ -95,3 +95,43 @@ def test_amc_with_unknown_bone_reports_and_keys_nothing(blender, tmp_path):
 
 def test_import_amc_needs_an_asf_armature(blender):
     assert not blender.ops.contour_mocap.import_amc.poll()
+
+
+def _fox(bpy):
+    bpy.ops.import_scene.gltf(filepath=str(data_path("gltf_fox_khronos", "Fox.glb")))
+    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    mesh = next(o for o in bpy.context.scene.objects if o.type == "MESH")
+    for obj in bpy.context.selected_objects:
+        obj.select_set(False)
+    mesh.select_set(True)
+    bpy.context.view_layer.objects.active = mesh
+    return armature, mesh
+
+
+def test_wgt_export_and_import_round_trip(blender, tmp_path):
+    from contour_mocap.operators import rig_bridge
+
+    armature, mesh = _fox(blender)
+    bones = [bone.name for bone in armature.data.bones if bone.use_deform]
+    before = rig_bridge.skin_weights(mesh, bones).dense(len(bones))
+    out = tmp_path / "fox.wgt"
+    assert blender.ops.contour_mocap.export_wgt(filepath=str(out)) == {"FINISHED"}
+    mesh.vertex_groups.clear()
+    assert blender.ops.contour_mocap.import_wgt(filepath=str(out)) == {"FINISHED"}
+    after = rig_bridge.skin_weights(mesh, bones).dense(len(bones))
+    normalized = before / before.sum(axis=1, keepdims=True)
+    assert after.shape == (1728, len(bones)) and abs(after - normalized).max() < 2e-6
+
+
+def test_wgt_for_another_mesh_reports_and_changes_nothing(blender, tmp_path):
+    from contour_mocap.core.wgt import SkinWeightsFile, write_wgt
+
+    armature, mesh = _fox(blender)
+    first_bone = armature.data.bones[1].name
+    wrong = tmp_path / "wrong.wgt"
+    write_wgt(SkinWeightsFile([first_bone], np.zeros((10, 1), int), np.ones((10, 1))), wrong)
+    groups = [(g.name, g.index) for g in mesh.vertex_groups]
+    with pytest.raises(RuntimeError) as failure:
+        blender.ops.contour_mocap.import_wgt(filepath=str(wrong))
+    assert "wrong.wgt" in str(failure.value) and "1728" in str(failure.value)
+    assert [(g.name, g.index) for g in mesh.vertex_groups] == groups
