@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .asf import ROOT, AsfSkeleton, decode, split_lines
+from .asf import ROOT, AsfSkeleton, decode, split_lines, writable_name
 from .errors import InputError, ParseError
 
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
@@ -149,6 +149,8 @@ def format_amc(motion: AmcMotion, precision: int = 6) -> str:
     """Values with `precision` significant digits (CMU files use 6, so they come back unchanged)."""
     frames = len(motion.frame_numbers)
     for name, values in motion.channels.items():
+        if not writable_name(name) or name.isdigit():
+            raise InputError(f"bone name {name!r} cannot be written to an AMC file")
         if values.ndim != 2 or values.shape[0] != frames:
             raise InputError(f"AMC channel {name!r} has shape {values.shape}, expected "
                              f"({frames}, n)")

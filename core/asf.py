@@ -487,7 +487,16 @@ def format_number(value: float) -> str:
     return text[:-2] if text.endswith(".0") else text
 
 
+def writable_name(name: str) -> bool:
+    """A name the readers will read back as itself: one token, no comment, not a keyword."""
+    return bool(_TOKEN.fullmatch(name)) and not name.startswith(":") and "#" not in name
+
+
 def format_asf(skeleton: AsfSkeleton) -> str:
+    for bone in skeleton.bones:
+        if not writable_name(bone.name) or bone.name.lower() == ROOT:
+            raise InputError(f"bone name {bone.name!r} cannot be written to an ASF file "
+                             "(no spaces, commas, parentheses or '#', and not 'root')")
     angle = skeleton.units.get("angle", "deg")
     if angle not in ("deg", "rad"):
         raise InputError(f"ASF angle unit must be 'deg' or 'rad', not {angle!r}")

@@ -5,7 +5,7 @@ import pytest
 
 from contour_mocap.core.amc import AmcMotion, format_amc, parse_amc, read_amc, write_amc
 from contour_mocap.core.asf import read_asf, split_lines
-from contour_mocap.core.errors import ParseError
+from contour_mocap.core.errors import InputError, ParseError
 
 from conftest import data_path
 
@@ -207,3 +207,10 @@ def test_truncated_mid_line_never_escapes_another_error(backflip):
 @pytest.mark.parametrize("text", ["lfemur 1 2 3\n", "\x00\x01\xff", "1\n2\n3 4\n", ":DEGREES x"])
 def test_degenerate_inputs(text):
     amc_error(text)
+
+
+@pytest.mark.parametrize("name", ["Left Leg", "12", "#x", ":DEGREES"])
+def test_writer_refuses_names_it_could_not_read_back(name):
+    motion = AmcMotion(frame_numbers=np.arange(1, 3), channels={name: np.zeros((2, 1))})
+    with pytest.raises(InputError):
+        format_amc(motion)

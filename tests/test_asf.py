@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from contour_mocap.core.asf import format_asf, parse_asf, read_asf, split_lines, write_asf
-from contour_mocap.core.errors import ParseError
+from contour_mocap.core.errors import InputError, ParseError
 
 from conftest import data_path
 
@@ -302,3 +302,11 @@ def test_missing_root_field_reported_at_the_end_of_root():
     text = edit(cmu_text(), "   orientation 0 0 0 \n", "")
     error = parse_error(text)
     assert "'orientation'" in error.expected and error.line == line_of(text, "   position 0 0 0")
+
+
+@pytest.mark.parametrize("name", ["Left Leg", "root", "a#b", "(x)", ":name", "a,b"])
+def test_writer_refuses_names_it_could_not_read_back(name):
+    skeleton = parse_asf(FEATURES)
+    skeleton.bones[0].name = name
+    with pytest.raises(InputError):
+        format_asf(skeleton)
