@@ -6,5 +6,6 @@ bpy.utils.register_classes_factory; MODULES fixes the registration order.
 
 from . import io_formats
 from . import camera
+from . import segment
 
-MODULES = (io_formats, camera,)
+MODULES = (io_formats, camera, segment,)
