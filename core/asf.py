@@ -338,9 +338,11 @@ class _Reader:
                 if value < 0:
                     raise self.error(n, toks[0][1], f"a non-negative {key}", toks[0][0])
             elif key == "axis":
-                value = (self.numbers(n, toks[:3], 3, "the axis angles", after) * self.to_radians,
-                         self.rotation_order(n, *(toks[3] if len(toks) > 3 else ("", after)),
-                                             "the axis"))
+                angles = self.numbers(n, toks[:3], 3, "the axis angles", after)
+                if len(toks) < 4:
+                    raise self.error(n, toks[-1][1] + len(toks[-1][0]),
+                                     "a rotation order after the axis angles", "end of line")
+                value = (angles * self.to_radians, self.rotation_order(n, *toks[3], "the axis"))
                 if len(toks) > 4:
                     raise self.error(n, toks[4][1], "end of line after the axis", toks[4][0])
             elif key == "dof":
