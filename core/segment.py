@@ -18,6 +18,10 @@ from .errors import InputError
 from .segment_colour import ColourModel
 from .segment_flow import MaskWarper
 
+# GrabCut seeds its GMMs with k-means on OpenCV's global RNG: seeding it before each call makes
+# a frame's cut depend on its inputs only, so re-running from a correction reproduces the rest.
+RNG_SEED = 0x5EED
+
 
 @dataclass(frozen=True)
 class SegmentSettings:
@@ -108,6 +112,7 @@ def cut(image, prior, colour, settings):
     # moves); the subject's is the key frames' one, frozen.
     background_gmm = np.zeros((1, 65))
     scratch_gmm = np.zeros((1, 65))
+    cv2.setRNGSeed(RNG_SEED)
     cv2.grabCut(crop, labels.copy(), None, background_gmm, scratch_gmm, 0, cv2.GC_INIT_WITH_MASK)
     cv2.grabCut(crop, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
     result = np.zeros((height, width), bool)

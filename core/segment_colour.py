@@ -8,6 +8,7 @@ leaked in becomes "subject colour"). The subject's model here is fitted on key f
 import cv2
 import numpy as np
 
+RNG_SEED = 0x5EED  # the same seed as core.segment (GrabCut's k-means)
 _BINS = 16  # per BGR channel: 4096 colour bins
 _SHIFT = 4  # 256 / 16
 
@@ -40,6 +41,7 @@ class ColourModel:
         labels = np.where(mask, cv2.GC_FGD, cv2.GC_BGD).astype(np.uint8)
         background_gmm = np.zeros((1, 65))
         subject_gmm = np.zeros((1, 65))
+        cv2.setRNGSeed(RNG_SEED)
         cv2.grabCut(image, labels, None, background_gmm, subject_gmm, 0, cv2.GC_INIT_WITH_MASK)
         self.subject_gmm = subject_gmm
 

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from .errors import InputError
-from .segment import SegmentSettings, check_key_mask, clean
+from .segment import RNG_SEED, SegmentSettings, check_key_mask, clean
 
 _ITERATIONS = 4
 
@@ -94,6 +94,7 @@ def _grabcut(image, labels, keep, remove):
     if (crop_labels == cv2.GC_BGD).sum() + (crop_labels == cv2.GC_PR_BGD).sum() == 0:
         raise InputError("the box or strokes leave no background to learn from")
     crop = np.ascontiguousarray(image[y0:y1, x0:x1])
+    cv2.setRNGSeed(RNG_SEED)
     cv2.grabCut(crop, crop_labels, None, np.zeros((1, 65)), np.zeros((1, 65)), _ITERATIONS,
                 cv2.GC_INIT_WITH_MASK)
     result = np.zeros(labels.shape, bool)

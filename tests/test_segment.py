@@ -1,0 +1,217 @@
+"""Segmentation core and the headless `segment` command, on the DAVIS 2016 dog sequences."""
+
+import json
+import shutil
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+
+from contour_mocap.core.errors import InputError
+from contour_mocap.core.frames import FrameSource
+from contour_mocap.core.segment import SegmentSettings, check_key_mask, propagate
+from contour_mocap.core.segment_cache import MaskCache
+from contour_mocap.core.segment_init import correct_mask, mask_from_box, rasterize_strokes
+from contour_mocap.core.segment_run import SegmentRun
+
+from conftest import REPO, data_path
+
+# Generous floors (bench/segmentation.py prints the real figures): regressions fail, noise does not.
+FLOORS = {"dog": 0.65, "dog-agility": 0.15}
+
+
+def frames_dir(sequence):
+    return data_path("davis2016_480p", "JPEGImages", "480p", sequence)
+
+
+def truth(sequence, name):
+    path = data_path("davis2016_480p", "Annotations", "480p", sequence, f"{name}.png")
+    return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 127
+
+
+def jaccard(a, b):
+    return float(np.logical_and(a, b).sum() / np.logical_or(a, b).sum())
+
+
+@pytest.fixture(scope="module")
+def davis_j():
+    """Mean J of each sequence propagated from its first ground-truth mask alone (run once)."""
+    means = {}
+    for sequence in FLOORS:
+        source = FrameSource(frames_dir(sequence))
+        keys = {0: truth(sequence, source.names[0])}
+        frames = ((i, image) for i, _, image in source.frames())
+        scores = [jaccard(r.mask, truth(sequence, source.names[r.index]))
+                  for r in propagate(frames, keys) if not r.key]
+        assert len(scores) == len(source) - 1
+        means[sequence] = float(np.mean(scores))
+    return means
+
+
+@pytest.mark.parametrize("sequence", sorted(FLOORS))
+def test_davis_mean_j_floor(davis_j, sequence):
+    assert davis_j[sequence] >= FLOORS[sequence]
+
+
+def _run_into(cache_dir, source, keys, start, end):
+    run = SegmentRun(source, MaskCache(cache_dir), keys, start, end, store_keys=True)
+    while run.step():
+        pass
+    return run.finish()
+
+
+def _cache_bytes(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.glob("*.png"))}
+
+
+def test_correction_changes_only_that_frame_and_later_up_to_the_next(tmp_path):
+    source = FrameSource(frames_dir("dog"))
+    first = truth("dog", source.names[0])
+    _run_into(tmp_path, source, {0: first}, 0, 29)
+    before = _cache_bytes(tmp_path)
+    assert len(before) == 30
+    # A later correction at 25 exists; correcting 12 re-propagates 12..24 only.
+    _run_into(tmp_path, source, {25: truth("dog", source.names[25])}, 25, 29)
+    after_key = _cache_bytes(tmp_path)
+    corrected = truth("dog", source.names[12])
+    _run_into(tmp_path, source, {12: corrected}, 12, 24)
+    after = _cache_bytes(tmp_path)
+    names = source.names
+    assert all(after[f"{n}.png"] == before[f"{n}.png"] for n in names[:12])
+    assert all(after[f"{n}.png"] == after_key[f"{n}.png"] for n in names[25:30])
+    changed = [n for n in names[12:25] if after[f"{n}.png"] != before[f"{n}.png"]]
+    assert names[12] in changed and len(changed) >= 10
+    assert np.array_equal(cv2.imread(str(tmp_path / f"{names[12]}.png"), 0) > 127, corrected)
+    assert sorted(p.stem for p in (tmp_path / "keys").glob("*.png")) == [names[0], names[12], names[25]]
+
+
+def test_corrected_frames_score_better_after_the_correction():
+    source = FrameSource(frames_dir("dog"))
+    keys = {0: truth("dog", source.names[0])}
+    corrected = {**keys, 30: truth("dog", source.names[30])}
+    plain = {r.index: r.mask for r in propagate(((i, im) for i, _, im in source.frames(0, 40)), keys)}
+    fixed = {r.index: r.mask for r in propagate(((i, im) for i, _, im in source.frames(0, 40)), corrected)}
+    assert all(np.array_equal(plain[i], fixed[i]) for i in range(30))
+    later = range(31, 41)
+    gain = np.mean([jaccard(fixed[i], truth("dog", source.names[i])) for i in later]) \
+        - np.mean([jaccard(plain[i], truth("dog", source.names[i])) for i in later])
+    assert gain > 0.02
+
+
+def test_keep_strokes_correct_an_eroded_mask():
+    image = cv2.imread(str(frames_dir("dog") / "00000.jpg"))
+    gt = truth("dog", "00000")
+    shrunk = cv2.erode(gt.astype(np.uint8), np.ones((31, 31), np.uint8)) > 0
+    # Strokes derived from the ground truth, as an artist would scribble over the missed parts.
+    missed = gt & ~shrunk
+    skeleton_points = np.column_stack(np.nonzero(cv2.erode(missed.astype(np.uint8), np.ones((5, 5)))))[:, ::-1]
+    keep = rasterize_strokes(gt.shape, [p[None] for p in skeleton_points[::40]], 6) & gt
+    fixed = correct_mask(image, shrunk, keep=keep)
+    assert jaccard(fixed, gt) > jaccard(shrunk, gt) + 0.1
+
+
+def test_box_start_finds_the_dog():
+    image = cv2.imread(str(frames_dir("dog") / "00000.jpg"))
+    gt = truth("dog", "00000")
+    ys, xs = np.nonzero(gt)
+    mask = mask_from_box(image, (xs.min() - 8, ys.min() - 8, xs.max() + 8, ys.max() + 8))
+    assert jaccard(mask, gt) > 0.7
+
+
+@pytest.mark.parametrize("mask, message", [
+    (np.zeros((480, 854), np.uint8), "empty"),
+    (np.full((480, 854), 255, np.uint8), "covers the whole frame"),
+    (np.full((240, 427), 255, np.uint8), "427x240 but the frames are 854x480"),
+])
+def test_bad_first_masks_are_named(mask, message):
+    with pytest.raises(InputError, match=message):
+        check_key_mask(mask, (480, 854, 3))
+
+
+def test_no_frames_is_an_error(tmp_path):
+    with pytest.raises(InputError, match="no frames"):
+        FrameSource(tmp_path)
+
+
+def test_unreadable_frame_fails_and_leaves_the_cache_alone(tmp_path):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for name in ("00000", "00001", "00002"):
+        (frames / f"{name}.jpg").symlink_to(frames_dir("dog") / f"{name}.jpg")
+    (frames / "00003.jpg").write_bytes(b"not a jpeg")
+    out = tmp_path / "out"
+    out.mkdir()
+    sentinel = np.zeros((480, 854), np.uint8)
+    sentinel[100:200, 100:200] = 255
+    for name in ("00000", "00001", "00003"):
+        cv2.imwrite(str(out / f"{name}.png"), sentinel)
+    before = _cache_bytes(out)
+    source = FrameSource(frames)
+    with pytest.raises(InputError, match="00003.jpg"):
+        _run_into(out, source, {0: truth("dog", "00000")}, 0, 3)
+    assert _cache_bytes(out) == before
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
+
+
+def test_wrong_size_frame_is_named():
+    source = FrameSource(frames_dir("dog"))
+    frames = [(0, source.read(0)), (1, cv2.resize(source.read(1), (427, 240)))]
+    with pytest.raises(InputError, match="frame 1 is 427x240"):
+        list(propagate(frames, {0: truth("dog", "00000")}))
+
+
+def test_excluded_region_is_left_out_of_the_translation_mask():
+    source = FrameSource(frames_dir("dog"))
+    gt = truth("dog", "00000")
+    ys, xs = np.nonzero(gt)
+    tail = gt.copy()
+    tail[:, xs.min() + (xs.max() - xs.min()) // 4:] = False  # the dog's rear quarter, tail side
+    results = list(propagate(((i, im) for i, _, im in source.frames(0, 5)), {0: gt}, excluded={0: tail}))
+    for result in results:
+        assert not (result.translation & ~result.mask).any()
+        left_out = result.mask & ~result.translation
+        assert 0.05 * result.mask.sum() < left_out.sum() < 0.6 * result.mask.sum()
+
+
+def _command(*args):
+    return subprocess.run([str(REPO / "tools" / "contour-mocap"), "segment", *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_command_writes_one_mask_per_frame(tmp_path):
+    out = tmp_path / "masks"
+    done = _command("--frames", frames_dir("dog-agility"), "--init-mask",
+                    data_path("davis2016_480p", "Annotations", "480p", "dog-agility", "00000.png"),
+                    "--out", out, "--start", 0, "--end", 5)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert summary["frames"] == 6 and set(summary) >= {"frames", "seconds", "fps", "flagged"}
+    assert sorted(p.name for p in out.iterdir()) == [f"{i:05d}.png" for i in range(6)]
+    second = cv2.imread(str(out / "00001.png"), cv2.IMREAD_UNCHANGED)
+    assert second.dtype == np.uint8 and set(np.unique(second)) <= {0, 255}
+    assert jaccard(second > 0, truth("dog-agility", "00001")) > 0.5
+
+
+def test_command_reads_a_video(tmp_path):
+    video = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 25, (854, 480))
+    for i in range(4):
+        writer.write(cv2.imread(str(frames_dir("dog") / f"{i:05d}.jpg")))
+    writer.release()
+    out = tmp_path / "masks"
+    done = _command("--frames", video, "--init-mask", data_path("davis2016_480p", "Annotations", "480p",
+                                                                 "dog", "00000.png"), "--out", out)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in out.iterdir()) == [f"{i:05d}.png" for i in range(4)]
+
+
+def test_command_reports_a_wrong_size_mask(tmp_path):
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.full((10, 10), 255, np.uint8))
+    out = tmp_path / "masks"
+    done = _command("--frames", frames_dir("dog"), "--init-mask", small, "--out", out)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == [
+        f"contour_mocap: error: the init mask {small} is 10x10 but the frames are 854x480"]
+    assert not out.exists()
