@@ -1,0 +1,105 @@
+"""The Segment Subject operator in bpy, on a movie clip loaded from the DAVIS dog-agility frames."""
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import data_path
+
+
+def _truth(name):
+    path = data_path("davis2016_480p", "Annotations", "480p", "dog-agility", f"{name}.png")
+    return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 127
+
+
+def _jaccard(a, b):
+    return float(np.logical_and(a, b).sum() / np.logical_or(a, b).sum())
+
+
+@pytest.fixture
+def clip(blender, tmp_path):
+    bpy = blender
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "shot.blend"))
+    first = data_path("davis2016_480p", "JPEGImages", "480p", "dog-agility", "00000.jpg")
+    clip = bpy.data.movieclips.load(str(first))
+    bpy.context.scene.active_clip = clip
+    return clip
+
+
+def _mask_from_truth(bpy, width, height):
+    """A Blender Mask datablock outlining the ground truth of frame 0 (mask space, y squeezed)."""
+    contours, _ = cv2.findContours(_truth("00000").astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    mask = bpy.data.masks.new("Dog")
+    layer = mask.layers.new(name="Outline")
+    for contour in contours:
+        polygon = cv2.approxPolyDP(contour, 1.0, True)[:, 0].astype(np.float64)
+        if len(polygon) < 3:
+            continue
+        spline = layer.splines.new()
+        spline.points.add(len(polygon) - 1)
+        spline.use_cyclic = True
+        for point, (x, y) in zip(spline.points, polygon):
+            u, v = (x + 0.5) / width, 1.0 - (y + 0.5) / height
+            co = (u, (v - 0.5) * height / width + 0.5)
+            point.co = co
+            point.handle_left = co
+            point.handle_right = co
+    return mask
+
+
+def test_segment_from_a_mask_datablock(blender, clip, tmp_path):
+    bpy = blender
+    settings = clip.contour_mocap_segment
+    settings.init_source = 'MASK'
+    settings.mask = _mask_from_truth(bpy, *clip.size)
+    settings.frame_start = clip.frame_start
+    settings.frame_end = clip.frame_start + 5
+    assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
+    assert settings.cache_dir.startswith("//")
+    folder = tmp_path / settings.cache_dir[2:]
+    assert sorted(p.name for p in folder.glob("*.png")) == [f"{i:05d}.png" for i in range(6)]
+    first = cv2.imread(str(folder / "00000.png"), cv2.IMREAD_GRAYSCALE) > 127
+    assert _jaccard(first, _truth("00000")) > 0.95  # the Mask datablock lands where it was drawn
+    fifth = cv2.imread(str(folder / "00004.png"), cv2.IMREAD_GRAYSCALE) > 127
+    assert _jaccard(fifth, _truth("00004")) > 0.3
+    assert (folder / "keys" / "00000.png").is_file()
+
+
+def test_segment_from_a_box(blender, clip, tmp_path):
+    bpy = blender
+    settings = clip.contour_mocap_segment
+    ys, xs = np.nonzero(_truth("00000"))
+    width, height = clip.size
+    settings.init_source = 'BOX'
+    settings.box_min = ((xs.min() - 8) / width, 1 - (ys.max() + 8) / height)
+    settings.box_max = ((xs.max() + 8) / width, 1 - (ys.min() - 8) / height)
+    settings.frame_start = clip.frame_start
+    settings.frame_end = clip.frame_start + 1
+    assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
+    first = cv2.imread(str(tmp_path / settings.cache_dir[2:] / "00000.png"), cv2.IMREAD_GRAYSCALE) > 127
+    assert _jaccard(first, _truth("00000")) > 0.5
+
+
+def test_failed_run_reports_and_writes_nothing(blender, clip, tmp_path):
+    bpy = blender
+    settings = clip.contour_mocap_segment
+    settings.init_source = 'MASK'
+    settings.mask = bpy.data.masks.new("Empty")
+    with pytest.raises(RuntimeError, match="has no spline"):
+        bpy.ops.contour_mocap.segment()
+    assert settings.cache_dir == ""
+    assert not any(p.is_dir() for p in tmp_path.iterdir())
+    settings.mask = None
+    with pytest.raises(RuntimeError, match="choose the Mask datablock"):
+        bpy.ops.contour_mocap.segment()
+
+
+def test_correction_without_strokes_is_reported(blender, clip):
+    bpy = blender
+    clip.contour_mocap_segment.init_source = 'MASK'
+    clip.contour_mocap_segment.mask = _mask_from_truth(bpy, *clip.size)
+    clip.contour_mocap_segment.frame_end = clip.frame_start + 2
+    assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
+    bpy.context.scene.frame_set(clip.frame_start + 1)
+    with pytest.raises(RuntimeError, match="no strokes"):
+        bpy.ops.contour_mocap.segment(correct=True)
