@@ -111,6 +111,7 @@ def _snapshot(scene):
     camera = scene.camera.data if scene.camera is not None and scene.camera.type == 'CAMERA' else None
     return {
         "frames": (scene.frame_start, scene.frame_end, scene.frame_current),
+        "active_clip": scene.active_clip,
         "render": {k: getattr(scene.render, k) for k in _RENDER_KEYS},
         "camera": (camera, {k: getattr(camera, k) for k in _CAMERA_KEYS} if camera else None),
     }
@@ -121,6 +122,7 @@ def _restore(scene, snap, frames_only=False):
     scene.frame_set(current)
     if frames_only:
         return
+    scene.active_clip = snap["active_clip"]  # Blender's solver sets it to the clip it solved
     for key, value in snap["render"].items():
         setattr(scene.render, key, value)
     camera, values = snap["camera"]
@@ -231,7 +233,7 @@ def solve_tracks(context, clip, settings, target_error=0.3, report=print):
     Returns the final average reprojection error in pixels. Raises InputError if there are too
     few tracks or the solver fails.
     """
-    _run(bpy.ops.clip.clean_tracks, frames=settings.min_track_length, error=0.0, action='DELETE_TRACK')
+    _run(bpy.ops.clip.clean_tracks, frames=settings.min_track_length, error=0.0, action='DELETE_SEGMENTS')
     usable = _usable_tracks(clip, settings.min_track_length)
     if len(usable) < MIN_SOLVE_TRACKS:
         raise InputError(f"too few tracks to solve: {len(usable)} of at least {settings.min_track_length} "
@@ -250,6 +252,8 @@ def solve_tracks(context, clip, settings, target_error=0.3, report=print):
                              f"the footage does not track well enough to solve")
         error = _solve_once(clip)
         report('INFO', f"clean {step} px: {len(clip.tracking.tracks)} tracks, error {error:.3f} px")
+    if error > target_error:
+        report('WARNING', f"solve error {error:.3f} px is above the target {target_error} px")
     return error
 
 
