@@ -39,7 +39,7 @@ class CONTOUR_MOCAP_OT_import_asf(bpy.types.Operator, ImportHelper):
         try:
             asf = read_asf(self.filepath)
             obj, rig = asf_armature.create_armature(context, asf, self.metres_per_unit or None)
-        except ContourMocapError as error:
+        except (ContourMocapError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         for other in context.selected_objects:
@@ -78,7 +78,7 @@ class CONTOUR_MOCAP_OT_import_amc(bpy.types.Operator, ImportHelper):
             rig = asf_armature.rig_of_armature(armature)
             motion = read_amc(self.filepath, rig.asf)
             basis = amc_basis(rig, motion)
-        except ContourMocapError as error:
+        except (ContourMocapError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         start = context.scene.frame_start if self.start_frame < 0 else self.start_frame
@@ -198,7 +198,7 @@ class CONTOUR_MOCAP_OT_import_wgt(bpy.types.Operator, ImportHelper):
         try:
             weights = read_wgt(self.filepath, joints=bones, vertex_count=len(mesh_object.data.vertices),
                                renormalize=self.renormalize)
-        except ContourMocapError as error:
+        except (ContourMocapError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         rig_bridge.set_vertex_groups(mesh_object, weights.joints, SkinWeights(weights.indices, weights.weights))

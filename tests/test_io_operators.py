@@ -135,3 +135,12 @@ def test_wgt_for_another_mesh_reports_and_changes_nothing(blender, tmp_path):
         blender.ops.contour_mocap.import_wgt(filepath=str(wrong))
     assert "wrong.wgt" in str(failure.value) and "1728" in str(failure.value)
     assert [(g.name, g.index) for g in mesh.vertex_groups] == groups
+
+
+def test_missing_file_reports_and_creates_nothing(blender, tmp_path):
+    missing = tmp_path / "nowhere.asf"
+    before = _counts(blender)
+    with pytest.raises(RuntimeError) as failure:
+        blender.ops.contour_mocap.import_asf(filepath=str(missing))
+    assert "nowhere.asf" in str(failure.value)
+    assert _counts(blender) == before
