@@ -1,6 +1,7 @@
 """The installable zip: Blender's validator accepts the manifest, `tools/build_package.py` builds a
 zip holding the package and this machine's OpenCV wheel (no numpy, no dev files), and a fresh
-Blender session installs it from disk as an extension, enables it, uses it and uninstalls it.
+Blender session installs it from disk as an extension, enables it, runs its ASF import
+operator on a CMU skeleton and uninstalls it.
 
 The install runs in a separate bpy process with its own BLENDER_USER_RESOURCES, so it neither
 touches the machine's Blender settings nor clashes with the linked `contour_mocap` other tests use.
@@ -17,6 +18,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from conftest import data_path
 
 REPO = Path(__file__).resolve().parent.parent
 BUILD = REPO / "tools" / "build_package.py"
@@ -130,6 +132,11 @@ square = numpy.zeros((20, 20), numpy.uint8)
 square[5:15, 5:15] = 255
 contours, _ = cv2.findContours(square, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
 facts["contour_area"] = float(cv2.contourArea(contours[0]))
+
+facts["import_asf"] = sorted(bpy.ops.contour_mocap.import_asf(filepath=sys.argv[2]))
+facts["operator_module"] = bpy.types.CONTOUR_MOCAP_OT_import_asf.__module__
+armatures = [obj for obj in bpy.data.objects if obj.type == "ARMATURE"]
+facts["armature_bones"] = [sorted(bone.name for bone in obj.data.bones) for obj in armatures]
 facts["linked_package_imported"] = "contour_mocap" in sys.modules
 
 repo_index = [repo.module for repo in bpy.context.preferences.extensions.repos].index("user_default")
@@ -142,13 +149,25 @@ print("FACTS " + json.dumps(facts))
 '''
 
 
-def test_zip_installs_as_an_extension_and_its_bundled_opencv_runs(host_zip, tmp_path):
+def _asf_bone_names(path):
+    """Bone names straight from the file's :bonedata section (independent of our parser)."""
+    names, in_bonedata = [], False
+    for line in path.read_text().splitlines():
+        if line.startswith(":"):
+            in_bonedata = line.split()[0] == ":bonedata"
+        elif in_bonedata and line.split()[:1] == ["name"]:
+            names.append(line.split()[1])
+    return names
+
+
+def test_zip_installs_as_an_extension_its_operator_and_bundled_opencv_run(host_zip, tmp_path):
+    asf = data_path("acclaim_asf_amc", "cmu_subject01", "01.asf")
     script = tmp_path / "install_and_run.py"
     script.write_text(INSTALL_AND_RUN)
     resources = tmp_path / "blender_user"
     env = {**os.environ, "BLENDER_USER_RESOURCES": str(resources)}
-    result = subprocess.run([sys.executable, str(script), str(host_zip)], capture_output=True,
-                            text=True, env=env, cwd=tmp_path, timeout=600)
+    result = subprocess.run([sys.executable, str(script), str(host_zip), str(asf)],
+                            capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
     lines = [line for line in result.stdout.splitlines() if line.startswith("FACTS ")]
     assert result.returncode == 0 and lines, result.stdout + result.stderr
     facts = json.loads(lines[0][len("FACTS "):])
@@ -162,6 +181,13 @@ def test_zip_installs_as_an_extension_and_its_bundled_opencv_runs(host_zip, tmp_
     assert Path(facts["package_file"]).resolve() == (installed / "__init__.py").resolve()
     assert "bl_ext.user_default.contour_mocap.registration" in facts["submodules"]
     assert not facts["linked_package_imported"], "the installed copy must be self-contained"
+
+    # The installed extension's own operator runs: the CMU skeleton becomes one armature.
+    assert facts["import_asf"] == ["FINISHED"]
+    assert facts["operator_module"] == "bl_ext.user_default.contour_mocap.operators.io_formats"
+    expected_bones = sorted(["root", *_asf_bone_names(asf)])
+    assert len(expected_bones) == 31
+    assert facts["armature_bones"] == [expected_bones]
 
     # OpenCV came from the wheel Blender extracted into its extensions site-packages; numpy is
     # Blender's own (here: the bpy module's environment), not bundled.
