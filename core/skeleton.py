@@ -162,6 +162,9 @@ _MIRROR_RULES = (
 )
 
 
+_SERIAL_SUFFIX = re.compile(r"_\d+$")
+
+
 def mirror_name(name, names):
     """The name of `name`'s symmetric partner among `names`, or None.
 
@@ -176,16 +179,30 @@ def mirror_name(name, names):
 
 
 def detect_mirrors(names):
-    """(J,) index of each bone's symmetric partner (-1 when it has none), from the names alone."""
+    """(J,) index of each bone's symmetric partner (-1 when it has none), from the names alone.
+
+    Exporters often append a serial number to every bone (the Fox's b_LeftLeg01_015 and
+    b_RightLeg01_019), so when the full names do not pair, names without it are tried.
+    """
     lookup = {name: i for i, name in enumerate(names)}
+    stems = {}
+    for i, name in enumerate(names):
+        stems.setdefault(_SERIAL_SUFFIX.sub("", name), []).append(i)
+    unique_stems = {stem: found[0] for stem, found in stems.items() if len(found) == 1}
     mirror = np.full(len(names), -1, np.int64)
     for i, name in enumerate(names):
         partner = mirror_name(name, lookup)
-        if partner is not None and lookup[partner] != i:
+        if partner is not None:
             mirror[i] = lookup[partner]
+            continue
+        stem = _SERIAL_SUFFIX.sub("", name)
+        if stem in unique_stems:
+            partner = mirror_name(stem, unique_stems)
+            if partner is not None:
+                mirror[i] = unique_stems[partner]
     # keep only mutual pairs, so an edit to one bone has exactly one partner to follow
     for i, j in enumerate(mirror):
-        if j >= 0 and mirror[j] != i:
+        if j >= 0 and (j == i or mirror[j] != i):
             mirror[i] = -1
     return mirror
 

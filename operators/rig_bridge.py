@@ -6,9 +6,12 @@ space core.skeleton and core.skinning work in.
 
 import numpy as np
 
+from ..core.components import NO_COMPONENT
 from ..core.errors import InputError
+from ..core.reference_model import ReferenceModel
 from ..core.skeleton import Skeleton
 from ..core.skinning import SkinWeights
+from ..properties import COMPONENT_ITEMS
 
 
 def _matrix(blender_matrix):
@@ -152,3 +155,27 @@ def set_vertex_groups(mesh_object, bone_names, skin):
                 name = bone_names[joint]
                 group = groups.get(name) or groups.setdefault(name, mesh_object.vertex_groups.new(name=name))
                 group.add([v], float(weight), "REPLACE")
+
+
+def rig_arrays(armature_object, mesh_object):
+    """Skeleton, rest vertices (armature space), triangles and skin weights of a skinned mesh."""
+    skeleton = skeleton_from_armature(armature_object)
+    vertices = mesh_vertices(mesh_object.data, mesh_to_armature(mesh_object, armature_object))
+    return skeleton, vertices, mesh_triangles(mesh_object.data), skin_weights(mesh_object, skeleton.names)
+
+
+def reference_from_armature(armature_object):
+    """The ReferenceModel of an armature set up by Make Reference Model, with the artist's edits
+    to components, locked bones and symmetric pairs."""
+    rig = getattr(armature_object, "contour_mocap_rig", None)
+    if rig is None or not rig.is_reference or rig.mesh is None:
+        raise InputError(f"{armature_object.name!r} is not a reference model yet: run Make Reference Model")
+    skeleton, vertices, triangles, skin = rig_arrays(armature_object, rig.mesh)
+    identifiers = [item[0] for item in COMPONENT_ITEMS]
+    bones = armature_object.data.bones
+    settings = [bones[name].contour_mocap for name in skeleton.names]
+    components = np.array([identifiers.index(s.component) if s.component != "NONE" else NO_COMPONENT for s in settings])
+    skeleton.locked = np.array([s.locked for s in settings])
+    lookup = {name: i for i, name in enumerate(skeleton.names)}
+    skeleton.mirror = np.array([lookup.get(s.mirror, -1) for s in settings])
+    return ReferenceModel(skeleton, vertices, triangles, skin, components)
