@@ -29,14 +29,21 @@ class SegmentSettings:
 
     work_scale: float = 0.5         # GrabCut and flow run at this fraction of the frame size
     inner_radius: int = 6           # sure subject: the moved mask eroded by this much
-    outer_radius: int = 10          # sure background: beyond the moved mask dilated by this much
+    outer_radius: int = 16          # sure background: beyond the moved mask dilated by this much
+    motion_gain: float = 0.0        # ... plus this times the subject's speed (px/frame): fast
+    max_outer_radius: int = 48      # motion makes the flow, so the moved mask, less certain
     colour_confidence: float = 2.0  # |log ratio| past which the band takes the colour's side
     keep: str = "overlapping"       # "overlapping": pieces mostly inside the moved mask; "largest"
+    anchor_radius: int = 2          # pieces of the cut mostly within this of the moved mask stay
     fill_holes: bool = True
     max_hole_fraction: float = 0.02  # holes larger than this fraction of the frame stay open
     lost_shrink: float = 0.3        # cut smaller than this fraction of the moved mask: lost
     jump_fraction: float = 0.5      # centroid moved more than this times the subject's size: lost
     flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST
+    background_from_sure: bool = True  # background GMM from sure background only
+    relocate: bool = True           # shift the moved mask onto the key frames' colours if clearly better
+    relocate_reach: int = 8         # px searched around the moved mask, plus twice the speed
+    relocate_margin: float = 0.05   # agreement gain (per mask pixel, -1..1 scale) needed to move
 
     def __post_init__(self):
         if not 0.1 <= self.work_scale <= 1.0:
@@ -83,12 +90,15 @@ def _disc(radius):
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
-def cut(image, prior, colour, settings):
-    """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool."""
+def cut(image, prior, colour, settings, speed=0.0):
+    """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool.
+
+    `speed` (px/frame at the working scale) widens the band where the cut may move the edge."""
     height, width = prior.shape
     prior8 = prior.astype(np.uint8)
     inner = cv2.erode(prior8, _disc(settings.inner_radius)) > 0
-    outer = cv2.dilate(prior8, _disc(settings.outer_radius)) > 0
+    radius = int(min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius))
+    outer = cv2.dilate(prior8, _disc(radius)) > 0
     rows = np.flatnonzero(outer.any(axis=1))
     cols = np.flatnonzero(outer.any(axis=0))
     margin = 8
@@ -113,11 +123,47 @@ def cut(image, prior, colour, settings):
     background_gmm = np.zeros((1, 65))
     scratch_gmm = np.zeros((1, 65))
     cv2.setRNGSeed(RNG_SEED)
-    cv2.grabCut(crop, labels.copy(), None, background_gmm, scratch_gmm, 0, cv2.GC_INIT_WITH_MASK)
+    learn = labels.copy()
+    if settings.background_from_sure:
+        sure = learn == cv2.GC_BGD
+        if sure.sum() >= 64:
+            learn[~sure] = cv2.GC_PR_FGD  # the band may hold subject: keep it out of the background model
+    cv2.grabCut(crop, learn, None, background_gmm, scratch_gmm, 0, cv2.GC_INIT_WITH_MASK)
     cv2.grabCut(crop, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
     result = np.zeros((height, width), bool)
     result[y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     return result
+
+
+def relocate(image, prior, colour, speed, settings):
+    """The shift (dx, dy) that puts the moved mask best over subject-coloured pixels.
+
+    Optical flow loses fast, blurred limbs and lets the mask slide onto the background; the key
+    frames' colours say where the subject is. The mask moves only if that agrees clearly better.
+    """
+    reach = int(min(settings.relocate_reach + 2 * speed, settings.max_outer_radius))
+    height, width = prior.shape
+    rows = np.flatnonzero(prior.any(axis=1))
+    cols = np.flatnonzero(prior.any(axis=0))
+    y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    template = prior[y0:y1, x0:x1].astype(np.float32)
+    evidence = np.tanh(cv2.GaussianBlur(colour.log_ratio(image), (0, 0), 1.5) / 2.0)
+    padded = cv2.copyMakeBorder(evidence, reach, reach, reach, reach, cv2.BORDER_CONSTANT, value=-1.0)
+    window = padded[y0:y1 + 2 * reach, x0:x1 + 2 * reach]
+    scores = cv2.matchTemplate(window, template, cv2.TM_CCORR)
+    stay = scores[reach, reach]
+    best = np.unravel_index(np.argmax(scores), scores.shape)
+    gain = (scores[best] - stay) / template.sum()
+    if gain < settings.relocate_margin:
+        return (0, 0)
+    return (int(best[1] - reach), int(best[0] - reach))
+
+
+def _shifted(image, shift):
+    dx, dy = shift
+    matrix = np.float32([[1, 0, dx], [0, 1, dy]])
+    return cv2.warpAffine(image, matrix, image.shape[::-1], flags=cv2.INTER_NEAREST,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
 def clean(mask, anchor, settings):
@@ -228,14 +274,20 @@ class Propagator:
         small = self._small(image)
         grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
         moved = [self._mask] if self._excluded is None else [self._mask, self._excluded]
-        moved = self._warper.warp(self._grey, grey, *moved)
+        moved, speed = self._warper.warp(self._grey, grey, *moved)
         prior = moved[0] > 0.5
+        if self.settings.relocate and prior.any():
+            shift = relocate(small, prior, self._colour, float(np.percentile(speed[prior], 90)), self.settings)
+            if shift != (0, 0):
+                moved = [_shifted(m, shift) for m in moved]
+                prior = moved[0] > 0.5
         if not prior.any():
             result, reason = prior, lost_reason(prior, prior, self.work_shape, self._key_area, self.settings)
             carried = self._mask  # hold the last position: the subject may come back
         else:
-            result = cut(small, prior, self._colour, self.settings)
-            anchor = cv2.dilate(prior.astype(np.uint8), _disc(2)) > 0
+            result = cut(small, prior, self._colour, self.settings,
+                         float(np.percentile(speed[prior], 90)))
+            anchor = cv2.dilate(prior.astype(np.uint8), _disc(self.settings.anchor_radius)) > 0
             result = clean(result, anchor, self.settings)
             reason = lost_reason(result, prior, self.work_shape, self._key_area, self.settings)
             if reason.startswith("subject lost"):

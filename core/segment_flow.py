@@ -18,9 +18,11 @@ class MaskWarper:
             np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
 
     def warp(self, previous_grey, grey, *masks):
-        """The masks (float32 0..1, previous frame) as seen in the new frame, as float32 0..1."""
+        """The masks (float32 0..1, previous frame) as seen in the new frame, as float32 0..1,
+        and the flow's length per pixel of the new frame (how far each pixel moved)."""
         flow = self._dis.calc(grey, previous_grey, None)
         map_x = self._grid_x + flow[..., 0]
         map_y = self._grid_y + flow[..., 1]
-        return [cv2.remap(m, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                for m in masks]
+        moved = [cv2.remap(m, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                 for m in masks]
+        return moved, cv2.magnitude(flow[..., 0], flow[..., 1])
