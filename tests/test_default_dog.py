@@ -194,3 +194,63 @@ def test_opening_the_jaw_moves_the_lower_jaw_not_the_nose(dog):
     assert chin.any() and nose_top.any()
     assert moved[chin].min() > 0.03
     assert moved[nose_top].max() < 0.005
+
+
+def test_components_from_names_and_hierarchy_are_the_seven_of_the_paper(dog):
+    from contour_mocap.core import components
+
+    asf, _, _ = dog
+    skeleton = asf_rig(asf).skeleton
+    heads, tails = joint_positions(skeleton, forward_kinematics(skeleton, np.tile(np.eye(4), (len(skeleton), 1, 1))))
+    assigned = components.assign_components(skeleton.names, skeleton.parents, heads=heads, tails=tails)
+    named = {name: components.COMPONENT_NAMES[k] for name, k in zip(skeleton.names, assigned)}
+    expected = {"head": "head", "jaw": "head", "snout": "head", "upperneck": "head",
+                "thorax": "torso", "pelvis": "torso", "sacrum": "torso", "tail1": "tail", "tail5": "tail"}
+    for side, word in (("l", "left"), ("r", "right")):
+        expected.update({side + part: f"{word} foreleg" for part in LEG_BONES["fore"]})
+        expected.update({side + part: f"{word} hind leg" for part in LEG_BONES["hind"]})
+    assert {name: named[name] for name in expected} == expected
+
+
+def test_blender_reads_the_dog_as_a_closed_mesh_and_skins_it_as_the_core_does(blender):
+    import bmesh
+
+    bpy = blender
+    assert bpy.ops.contour_mocap.import_asf(filepath=str(ASSETS / "default_dog.asf")) == {"FINISHED"}
+    armature = bpy.context.active_object
+    bpy.ops.wm.obj_import(filepath=str(ASSETS / "default_dog.obj"))    # y-up file, as the armature
+    mesh_object = bpy.context.selected_objects[0]
+    check = bmesh.new()
+    check.from_mesh(mesh_object.data)
+    assert all(edge.is_manifold and edge.is_contiguous for edge in check.edges)
+    assert all(vertex.is_manifold for vertex in check.verts)
+    assert check.calc_volume(signed=True) > 0
+    check.free()
+
+    armature.select_set(True)
+    bpy.context.view_layer.objects.active = mesh_object
+    assert bpy.ops.contour_mocap.import_wgt(filepath=str(ASSETS / "default_dog.wgt")) == {"FINISHED"}
+    # pose by ASF dof, each written to the Blender Euler channel the importer maps it to
+    asf, mesh = read_asf(ASSETS / "default_dog.asf"), read_obj(ASSETS / "default_dog.obj")
+    rig = asf_rig(asf)
+    rotations = {"lfemur": {"rz": 35}, "ltibia": {"rz": -50}, "lowerneck": {"rz": -20}, "head": {"ry": 25},
+                 "tail1": {"rz": 40}, "rhumerus": {"rz": -30}, "upperback": {"ry": 10}, "jaw": {"rz": -25},
+                 "lscapula": {"rz": 20, "rx": 5}}
+    for name, values in rotations.items():
+        channels = rig.channels[rig.skeleton.index(name)]
+        pose_bone = armature.pose.bones[name]
+        assert pose_bone.rotation_mode == channels.euler_order
+        rotation_dof = [axis for axis in asf.bone(name).dof if axis.startswith("r")]
+        for axis, degrees in values.items():
+            target, sign = channels.euler_targets[rotation_dof.index(axis)]
+            pose_bone.rotation_euler[target] = sign * np.radians(degrees)
+    bpy.context.view_layer.update()
+    evaluated = mesh_object.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    blender_vertices = np.array([tuple(mesh_object.matrix_world @ v.co) for v in evaluated.data.vertices])
+
+    weights = read_wgt(ASSETS / "default_dog.wgt")
+    posed, _, _ = _posed(asf, mesh, weights, rotations)   # Acclaim kinematics and skinning, in core
+    to_world = np.array(armature.matrix_world)
+    core_vertices = posed @ to_world[:3, :3].T + to_world[:3, 3]
+    assert np.abs(core_vertices - mesh.vertices @ to_world[:3, :3].T).max() > 0.05   # it did bend
+    assert np.abs(core_vertices - blender_vertices).max() < 1e-5
