@@ -314,3 +314,55 @@ def test_solve_command_imports_tracks_sets_up_and_saves(footage, blender, tmp_pa
                              capture_output=True, text=True, timeout=120)
     assert missing.returncode == 1
     assert missing.stderr.strip().splitlines()[-1].startswith("contour_mocap: error:")
+
+
+LENSES = {  # Blender tracking-camera settings of each distortion model
+    "POLYNOMIAL": dict(k1=-0.12, k2=0.03, k3=-0.01),
+    "DIVISION": dict(division_k1=-0.1, division_k2=0.02),
+    "NUKE": dict(nuke_k1=-0.08, nuke_k2=0.01),
+    "BROWN": dict(brown_k1=-0.1, brown_k2=0.02, brown_k3=-0.005, brown_k4=0.001, brown_p1=0.004, brown_p2=-0.003),
+}
+
+
+def distorted_tracks(intrinsics):
+    """ground_truth_tracks' points seen through a distorting lens (core's model of it)."""
+    names, points = ground_truth_points()
+    keep = {t.name: t.frames for t in ground_truth_tracks()}
+    per_frame = [FrameCamera(intrinsics, m) for m in true_path()]
+    tracks = []
+    for i, name in enumerate(names):
+        if name in keep:
+            frames = keep[name]
+            pixels = np.array([per_frame[f - 1].project(points[i])[0] for f in frames])
+            tracks.append(Track(name, frames, pixels))
+    return tracks
+
+
+@pytest.mark.parametrize("model,pixel_aspect", [(m, 1.0) for m in LENSES] + [("BROWN", 1.3), ("NUKE", 0.75)])
+def test_solver_agrees_with_core_distortion(footage, blender, tmp_path, model, pixel_aspect):
+    """Tracks distorted by core's lens model, solved by Blender with that lens known, fit to ~0 px:
+    core and Blender's tracker apply the same model (in marker space, pixel aspect included)."""
+    from contour_mocap.operators.camera_bridge import clip_intrinsics
+    bpy = blender
+    clip = _load_clip(bpy, footage)
+    lens = clip.tracking.camera
+    lens.sensor_width, lens.pixel_aspect, lens.distortion_model = SENSOR, pixel_aspect, model
+    for key, value in LENSES[model].items():
+        setattr(lens, key, value)
+    lens.focal_length = LENS
+    intrinsics = clip_intrinsics(clip)
+    assert not intrinsics.distortion.is_identity and intrinsics.pixel_aspect == pytest.approx(pixel_aspect)
+    path = tmp_path / "distorted.csv"
+    tracks = distorted_tracks(intrinsics)
+    write_tracks_csv(path, tracks)
+    undistorted = np.concatenate([t.pixels for t in ground_truth_tracks()])
+    assert np.abs(np.concatenate([t.pixels for t in tracks]) - undistorted).max() > 5.0  # a visible lens
+
+    settings = bpy.context.scene.contour_mocap_camera
+    settings.focal_length, settings.sensor_width, settings.refine_focal = LENS, SENSOR, False
+    assert bpy.ops.contour_mocap.import_tracks(filepath=str(path), target_error=0.02) == {'FINISHED'}
+    clip = bpy.context.scene.active_clip
+    # Measured ~0.007 px; a tangential sign or pixel-aspect slip in core gives 0.08-0.15 px.
+    assert clip.tracking.reconstruction.average_error < 0.02
+    assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
+    assert path_error(solved_centres(bpy)) < 0.001
