@@ -110,30 +110,28 @@ def _critical_cells(inside):
     return split | checker
 
 
-def well_composed(values, max_rounds=64):
-    """`values` with the signs of a few samples flipped until every cell's patch is one disc.
+def well_composed(values):
+    """`values` with a few outside samples made inside until every cell's patch is one disc.
 
     Naive surface nets joins everything inside a cell into one vertex; where a feature is
     thinner than a cell, a cell (or a face) can hold two separate pieces of surface and the mesh
-    pinches or shares an edge among four triangles. Flipping the sample nearest zero in such a
-    cell (the least certain one) joins or separates the pieces; the shape moves by under a cell
-    there, and projecting the vertices onto the surface afterwards hides it.
+    pinches or shares an edge among four triangles. Making the cell's outside sample nearest
+    zero (the least certain one) inside joins the pieces: the shape thickens by under a cell
+    there, and projecting the vertices onto the surface afterwards hides it. Samples only ever
+    go from outside to inside, so the repair ends.
     """
     values = np.array(values, np.float64)
-    for _ in range(max_rounds):
+    while True:
         inside = values < 0
         critical = np.argwhere(_critical_cells(inside))
         if not len(critical):
             return values
-        flipped = set()
         for cell in critical:
             corners = [tuple(cell + c) for c in _CORNERS]
-            target = min(corners, key=lambda c: (abs(values[c]), c))
-            if target not in flipped:
-                flipped.add(target)
-                values[target] = 1e-9 * abs(values[target]) + 1e-12 if values[target] < 0 else \
-                    -1e-9 * abs(values[target]) - 1e-12
-    raise ValueError("the sampled shape has features too thin for the grid; use a finer cell")
+            outside = [c for c in corners if values[c] >= 0]
+            if outside:            # an earlier flip this round may have fixed the cell already
+                target = min(outside, key=lambda c: (values[c], c))
+                values[target] = -1e-12 - 1e-9 * values[target]
 
 
 def surface_nets(values, axes):
