@@ -1,0 +1,317 @@
+"""The synthetic footage every rendered dataset shares: a textured ground, a camera that arcs
+and dollies around the animal side-on, Workbench renders of the footage and of ground-truth
+masks (a second, flat render: subject white, all else black), and the ground truth read from
+the posed armature (world joints, their projections through the real Blender camera, in-plane
+bone angles about the subject frame's z).
+
+Workbench, not EEVEE: ~0.5 s a frame headless (../shared/notes/blender.md).
+"""
+
+import math
+from pathlib import Path
+
+import bpy
+import cv2
+from mathutils import Matrix
+import numpy as np
+
+from contour_mocap.core.camera import FrameCamera, intrinsics_from_blender
+from contour_mocap.core.metrics import in_plane_angles
+from contour_mocap.core.subject_frame import SubjectFrame
+
+from .contract import intrinsics_to_json, matrix_to_json, points_to_json
+
+LENS_MM, SENSOR_MM = 35.0, 36.0
+SUBJECT_SHARE = 0.55       # the animal's length spans about this share of the image width
+ARC_DEGREES = 30.0         # the camera's azimuth sweeps this much over the clip
+ELEVATION_DEGREES = 8.0
+DOLLY = 0.12               # relative change of the camera distance over the clip
+MIN_PLANE_SHARE = 0.5      # a bone's in-plane angle is undefined below this projected share
+
+
+# --- ground -------------------------------------------------------------------------------------
+
+def ground_texture(size=1024, seed=0):
+    """(size, size, 3) uint8: earthy multi-scale noise with scattered stones, so the camera
+    solver finds corners everywhere and the animal stands out from it."""
+    rng = np.random.default_rng(seed)
+    field = np.zeros((size, size), np.float32)
+    for cells, weight in ((8, 0.5), (32, 0.3), (128, 0.2)):
+        small = rng.random((cells, cells)).astype(np.float32)
+        field += weight * cv2.resize(small, (size, size), interpolation=cv2.INTER_CUBIC)
+    base = np.array([70, 110, 140], np.float32)  # BGR of dry soil
+    image = base * (0.6 + 0.8 * field[..., None])
+    for _ in range(size // 2):
+        centre = tuple(int(v) for v in rng.integers(0, size, 2))
+        radius = int(rng.integers(2, max(3, size // 90)))
+        shade = float(rng.uniform(0.3, 1.6))
+        cv2.circle(image, centre, radius, tuple(float(c) * shade for c in base), -1)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def add_ground(scene, texture_path, centre, size):
+    """A square ground plane of `size` metres at z = 0 under `centre`, textured with the PNG."""
+    half = size / 2.0
+    cx, cy = float(centre[0]), float(centre[1])
+    verts = [(cx - half, cy - half, 0.0), (cx + half, cy - half, 0.0), (cx + half, cy + half, 0.0),
+             (cx - half, cy + half, 0.0)]
+    mesh = bpy.data.meshes.new("Ground")
+    mesh.from_pydata(verts, [], [(0, 1, 2, 3)])
+    uv = mesh.uv_layers.new(name="UVMap")
+    repeat = 4.0
+    for loop, (u, v) in zip(uv.data, ((0, 0), (repeat, 0), (repeat, repeat), (0, repeat))):
+        loop.uv = (u, v)
+    material = bpy.data.materials.new("Ground")
+    material.use_nodes = True
+    nodes = material.node_tree.nodes
+    image_node = nodes.new("ShaderNodeTexImage")
+    image_node.image = bpy.data.images.load(str(texture_path))
+    material.node_tree.links.new(image_node.outputs["Color"], nodes["Principled BSDF"].inputs["Base Color"])
+    nodes.active = image_node
+    mesh.materials.append(material)
+    ground = bpy.data.objects.new("Ground", mesh)
+    scene.collection.objects.link(ground)
+    return ground
+
+
+# --- camera path --------------------------------------------------------------------------------
+
+def look_at(position, target, up=(0.0, 0.0, 1.0)):
+    """Blender camera-to-world matrix at `position` looking at `target` (camera -Z forward, +Y up)."""
+    forward = np.asarray(target, float) - np.asarray(position, float)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    cam_up = np.cross(right, forward)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, cam_up, -forward, position
+    return m
+
+
+def camera_path(frame, targets, length, count):
+    """Camera-to-world per frame: a slow arc about the up axis and a dolly, on the +z side of
+    the subject frame (side-on), looking at each frame's target, far enough that `length`
+    metres span SUBJECT_SHARE of the image width."""
+    half_fov = math.atan(SENSOR_MM / 2.0 / LENS_MM)
+    distance = length / SUBJECT_SHARE / 2.0 / math.tan(half_fov)
+    x, up, z = frame.axes[:, 0], frame.axes[:, 1], frame.axes[:, 2]
+    elevation = math.radians(ELEVATION_DEGREES)
+    matrices = []
+    for i in range(count):
+        s = i / max(count - 1, 1)
+        azimuth = math.radians(ARC_DEGREES) * (s - 0.5)
+        d = distance * (1.0 + DOLLY * (0.5 - s))
+        direction = math.cos(elevation) * (math.cos(azimuth) * z + math.sin(azimuth) * x) + math.sin(elevation) * up
+        matrices.append(look_at(targets[i] + d * direction, targets[i], up))
+    return matrices
+
+
+def smooth_targets(points):
+    """(F, 3) look-at points: a straight-line fit through per-frame centres (a steady operator)."""
+    p = np.asarray(points, float)
+    t = np.arange(len(p), dtype=float)
+    if len(p) < 2:
+        return p.copy()
+    coeffs = np.polyfit(t, p, 1)
+    return np.outer(t, coeffs[0]) + coeffs[1]
+
+
+def add_camera(scene, width, height, length):
+    """The filming camera; its clip range follows the animal's size (depth precision)."""
+    data = bpy.data.cameras.new("Camera")
+    data.lens, data.sensor_width, data.sensor_fit = LENS_MM, SENSOR_MM, "HORIZONTAL"
+    data.clip_start, data.clip_end = 0.02 * length, 100.0 * length
+    camera = bpy.data.objects.new("Camera", data)
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    return camera
+
+
+def blender_intrinsics(scene, camera):
+    """core Intrinsics of the real Blender camera at the scene's render size."""
+    d, r = camera.data, scene.render
+    scale = r.resolution_percentage / 100.0
+    return intrinsics_from_blender(lens=d.lens, sensor_width=d.sensor_width, sensor_height=d.sensor_height,
+                                   sensor_fit=d.sensor_fit, shift_x=d.shift_x, shift_y=d.shift_y,
+                                   width=int(r.resolution_x * scale), height=int(r.resolution_y * scale),
+                                   pixel_aspect_x=r.pixel_aspect_x, pixel_aspect_y=r.pixel_aspect_y)
+
+
+# --- ground truth from the armature -------------------------------------------------------------
+
+def joint_list(armature, deforming, leaf_tails):
+    """[(name, bone, 'head'|'tail')]: heads of the deforming bones, plus tails of leaf bones when
+    the rig's tails are real joint positions (ASF rigs; glTF importers guess leaf tails)."""
+    joints = []
+    for bone in armature.data.bones:
+        if bone.name not in deforming:
+            continue
+        joints.append((f"{bone.name}:head", bone.name, "head"))
+        if leaf_tails and not bone.children:
+            joints.append((f"{bone.name}:tail", bone.name, "tail"))
+    return joints
+
+
+def weighted_bones(meshes):
+    """Names of the bones some vertex of the skinned meshes actually follows."""
+    names = set()
+    for mesh in meshes:
+        groups = {g.index: g.name for g in mesh.vertex_groups}
+        for vertex in mesh.data.vertices:
+            names.update(groups[g.group] for g in vertex.groups if g.weight > 0.0)
+    return names
+
+
+def posed_joints(armature, joints):
+    """(J, 3) world positions of the current pose's bone heads/tails."""
+    world = np.array(armature.matrix_world)
+    out = []
+    for _, bone, end in joints:
+        p = armature.pose.bones[bone]
+        point = np.array(p.head if end == "head" else p.tail)
+        out.append(world[:3, :3] @ point + world[:3, 3])
+    return np.array(out)
+
+
+def posed_angles(armature, bones, frame):
+    """(B,) in-plane angle (radians, about the subject frame's z, from its x) of each bone's
+    head-to-tail direction in the current pose (core.metrics.in_plane_angles); NaN where the
+    bone points mostly along the plane normal (projection under MIN_PLANE_SHARE of its length)."""
+    world = np.array(armature.matrix_world)
+    heads = np.array([world[:3, :3] @ np.array(armature.pose.bones[b].head) + world[:3, 3] for b in bones])
+    tails = np.array([world[:3, :3] @ np.array(armature.pose.bones[b].tail) + world[:3, 3] for b in bones])
+    angles, projected = in_plane_angles(heads, tails, frame.matrix)
+    lengths = np.linalg.norm(tails - heads, axis=1)
+    return np.where(projected >= MIN_PLANE_SHARE * lengths, angles, np.nan)
+
+
+def subject_frame_of(joints_world, forward_hint, up=(0.0, 0.0, 1.0)):
+    """Subject frame on the ground under the joints' centre: x = `forward_hint` in the ground
+    plane, y = world up, z = their cross product (the motion-plane normal)."""
+    centre = np.asarray(joints_world, float).reshape(-1, 3).mean(axis=0)
+    origin = np.array([centre[0], centre[1], 0.0])
+    return SubjectFrame.from_axes(origin, forward_hint, up)
+
+
+# --- rendering ----------------------------------------------------------------------------------
+
+def prepare_render(scene):
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.image_settings.color_mode = "RGB"
+    scene.render.film_transparent = False
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    scene.view_settings.exposure = 0.0
+    scene.view_settings.gamma = 1.0
+    if scene.world is None:
+        scene.world = bpy.data.worlds.new("World")
+
+
+def footage_shading(scene):
+    shading = scene.display.shading
+    shading.light, shading.color_type = "STUDIO", "TEXTURE"
+    shading.show_shadows, shading.show_cavity, shading.show_object_outline = False, False, False
+    scene.display.render_aa = "8"
+    scene.world.color = (0.55, 0.7, 0.9)  # sky
+
+
+def mask_shading(scene, subjects):
+    shading = scene.display.shading
+    shading.light, shading.color_type = "FLAT", "OBJECT"
+    shading.show_shadows, shading.show_cavity, shading.show_object_outline = False, False, False
+    shading.show_specular_highlight = False
+    scene.display.render_aa = "OFF"
+    scene.world.color = (0.0, 0.0, 0.0)
+    for obj in scene.objects:
+        obj.color = (1.0, 1.0, 1.0, 1.0) if obj in subjects else (0.0, 0.0, 0.0, 1.0)
+
+
+def render_pass(scene, camera, matrices, set_pose, folder, stems):
+    """Render every frame into folder/<stem>.png with the given camera matrices."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, stem in enumerate(stems):
+        set_pose(i)
+        camera.matrix_world = Matrix([list(map(float, row)) for row in matrices[i]])
+        scene.render.filepath = str(folder / f"{stem}.png")
+        bpy.ops.render.render(write_still=True)
+
+
+def binarize_masks(folder, stems):
+    """Rewrite the flat renders as single-channel 0/255 masks."""
+    for stem in stems:
+        path = folder / f"{stem}.png"
+        grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(path), np.where(grey > 127, 255, 0).astype(np.uint8))
+
+
+def film(scene, armature, subjects, set_pose, count, out_dir, *, forward_hint, leaf_tails, name,
+         reference, fps, width, height, seed=0):
+    """Render footage and masks of `count` frames and return the dataset.json dict.
+
+    set_pose(i) puts the scene at clip frame i. The ground, camera and world are added here.
+    """
+    out_dir = Path(out_dir)
+    stems = [f"{i:05d}" for i in range(count)]
+    deforming = weighted_bones(subjects)
+    joints = joint_list(armature, deforming, leaf_tails)
+    bones = [b.name for b in armature.data.bones if b.name in deforming]
+
+    world_joints = []
+    for i in range(count):
+        set_pose(i)
+        world_joints.append(posed_joints(armature, joints))
+    world_joints = np.array(world_joints)
+    frame = subject_frame_of(world_joints[0], forward_hint)
+    angles = []
+    for i in range(count):
+        set_pose(i)
+        angles.append(posed_angles(armature, bones, frame))
+    length = float(np.ptp(frame.to_local(world_joints[0])[:, 0]))
+    centres = world_joints.mean(axis=1)
+    targets = smooth_targets(centres)
+    span = float(np.ptp(centres[:, :2], axis=0).max()) + length
+
+    texture = ground_texture(seed=seed)
+    texture_path = out_dir / "ground.png"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(texture_path), texture)
+    add_ground(scene, texture_path, targets.mean(axis=0), size=max(8.0 * length, 3.0 * span))
+    camera = add_camera(scene, width, height, length)
+    matrices = camera_path(frame, targets, length, count)
+    prepare_render(scene)
+    footage_shading(scene)
+    render_pass(scene, camera, matrices, set_pose, out_dir / "frames", stems)
+    mask_shading(scene, subjects)
+    render_pass(scene, camera, matrices, set_pose, out_dir / "masks", stems)
+    binarize_masks(out_dir / "masks", stems)
+
+    intrinsics = blender_intrinsics(scene, camera)
+    cameras = [FrameCamera(intrinsics, np.array(camera_matrix(m))) for m in matrices]
+    pixels, visible = [], []
+    for i, cam in enumerate(cameras):
+        xy = cam.project(world_joints[i])
+        inside = (cam.depth(world_joints[i]) > 0) & (xy[:, 0] >= 0) & (xy[:, 0] < width) \
+            & (xy[:, 1] >= 0) & (xy[:, 1] < height)
+        pixels.append(points_to_json(xy))
+        visible.append([bool(v) for v in inside])
+    return {
+        "name": name, "width": width, "height": height, "fps": fps, "frames": stems,
+        "images": [f"frames/{s}.png" for s in stems], "masks": [f"masks/{s}.png" for s in stems],
+        "camera": {"fixed": False, "intrinsics": intrinsics_to_json(intrinsics),
+                   "camera_to_world": [matrix_to_json(camera_matrix(m)) for m in matrices]},
+        "subject_frame": matrix_to_json(frame.matrix),
+        "reference": reference,
+        "joints": {"names": [j[0] for j in joints], "bones": [[j[1], j[2]] for j in joints],
+                   "pixels": pixels, "visible": visible},
+        "joints_3d": [points_to_json(p) for p in world_joints],
+        "angles": {"names": bones, "values": [[None if math.isnan(a) else float(a) for a in row] for row in angles]},
+        "initial_frame": 0,
+    }
+
+
+def camera_matrix(matrix):
+    """The matrix Blender ends up with (its float32 storage), so ground truth matches the render."""
+    return np.array(matrix, dtype=np.float32).astype(float)

@@ -1,0 +1,83 @@
+"""Benchmark datasets follow the contract: DAVIS+BADJA read in place, and a rendered glTF rig
+whose ground-truth joints, projected through the real Blender camera, land on its rendered
+ground-truth mask (camera conventions checked end to end)."""
+
+import numpy as np
+import pytest
+
+from contour_mocap.bench.datasets import badja, davis, gltf
+from contour_mocap.bench.datasets.contract import Dataset
+from contour_mocap.bench.datasets.joint_targets import joint_targets
+
+from conftest import DATA, data_path
+
+
+def joints_in_masks(dataset):
+    """(hits, visible count): visible annotated joints that fall on their frame's mask."""
+    pixels, visible = dataset.joints_2d()
+    hits = total = 0
+    for f in range(len(dataset)):
+        chosen = visible[f] & np.all(np.isfinite(pixels[f]), axis=1)
+        if not chosen.any():
+            continue
+        mask = dataset.read_mask(f)
+        xy = np.floor(pixels[f][chosen]).astype(int)
+        h, w = mask.shape
+        inside = (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
+        hits += int(mask[xy[inside, 1], xy[inside, 0]].sum())
+        total += int(chosen.sum())
+    return hits, total
+
+
+@pytest.mark.parametrize("sequence, frames, annotated", [("dog", 60, 12), ("dog-agility", 25, 5)])
+def test_davis_dataset_frames_and_badja_joints_on_masks(tmp_path, sequence, frames, annotated):
+    data_path("davis2016_480p", "JPEGImages", "480p", sequence)
+    dataset = Dataset.open(davis.build(sequence, tmp_path / sequence, DATA))
+    assert len(dataset) == frames and dataset.size == (854, 480)
+    assert len(dataset.meta["joints"]["annotated"]) == annotated
+    assert dataset.joint_names == list(badja.JOINTS.values())
+    assert dataset.read_image(0).shape == (480, 854, 3)
+    hits, total = joints_in_masks(dataset)
+    assert total >= 5 * annotated
+    assert hits >= 0.9 * total
+    first = dataset.initial_frame
+    assert first in dataset.meta["joints"]["annotated"]
+    # the declared camera sees the subject frame's origin in front of it, inside the image
+    camera = dataset.cameras()[first]
+    origin = dataset.subject_frame().origin[None]
+    assert camera.depth(origin)[0] > 0
+    u, v = camera.project(origin)[0]
+    assert 0 <= u < 854 and 0 <= v < 480
+
+
+def test_davis_joints_map_onto_every_reference_rig(tmp_path):
+    dataset = Dataset.open(davis.build("dog", tmp_path / "dog", DATA))
+    for rig in ("default_dog", "Husky.glb", "Fox.glb"):
+        targets = joint_targets(dataset, rig)
+        assert set(targets) <= set(dataset.joint_names) and len(targets) >= 12
+        assert all(end in ("head", "tail") for _, end in targets.values())
+
+
+def test_gltf_fox_render_masks_and_projected_joints(blender, tmp_path):
+    glb = data_path("gltf_fox_khronos", "Fox.glb")
+    dataset = Dataset.open(gltf.build(glb, "Walk", tmp_path / "fox", frames=6, width=320, height=180))
+    assert len(dataset) == 6 and dataset.size == (320, 180)
+    for f in range(6):
+        mask = dataset.read_mask(f)
+        assert mask.shape == (180, 320) and 0.02 < mask.mean() < 0.6
+        image = dataset.read_image(f)
+        assert image.shape == (180, 320, 3)
+    cameras = dataset.cameras()
+    assert not np.allclose(cameras[0].camera_to_world, cameras[-1].camera_to_world)  # it moves
+    hits, total = joints_in_masks(dataset)
+    assert total >= 6 * 15
+    assert hits >= 0.9 * total
+    # the stored 2D joints are the 3D ones through the stored cameras
+    pixels, _ = dataset.joints_2d()
+    world = dataset.joints_3d()
+    assert np.allclose(cameras[3].project(world[3]), pixels[3], atol=1e-6)
+    names, angles = dataset.angles()
+    assert angles.shape == (6, len(names)) and np.isfinite(angles).mean() > 0.7
+    # joint targets for the same rig are its own bones
+    targets = joint_targets(dataset, str(glb))
+    assert targets["b_Head_05:head"] == ("b_Head_05", "head")
