@@ -8,10 +8,11 @@ rule (metres = value * 0.0254 / length) makes every file length a length in metr
 The mesh is the zero set of a smooth union of round cones and ellipsoids placed on the joints,
 polygonized by surface nets (core/implicit_mesh.py). Skin weights come from each vertex's
 distance to the bone segments, scaled by each bone's flesh radius, blended over the nearest
-bone and its hierarchy neighbours. Only +, -, *, / and sqrt touch the numbers that are written,
-and they are rounded on output, so a re-run writes the same bytes.
+bone and its hierarchy neighbours. The written numbers come from plain arithmetic and square
+roots (the axis angles' trigonometry is rounded to 1e-4 degrees) and are rounded on output, so a
+re-run writes the same bytes.
 
-    .venv/bin/python tools/make_default_dog.py [--out assets/default_dog] [--render picture.png]
+    .venv/bin/python tools/make_default_dog.py [--out assets/default_dog] [--render DIR]
 """
 
 import argparse
@@ -21,16 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO.parent))   # run from a checkout without the venv link, too
-try:
+try:   # the venv links the repository as the package (make venv)
     from contour_mocap.core import implicit_mesh as im
     from contour_mocap.core.asf import AsfBone, AsfRoot, AsfSkeleton, format_asf
     from contour_mocap.core.obj_mesh import ObjMesh, format_obj
-    from contour_mocap.core.rotations import euler_to_matrix, matrix_to_euler
+    from contour_mocap.core.rotations import matrix_to_euler
     from contour_mocap.core.wgt import SkinWeightsFile, format_wgt
-except ImportError:  # the repository folder is not named contour_mocap
+except ImportError:
     raise SystemExit("run with the project's venv: .venv/bin/python tools/make_default_dog.py")
+
+REPO = Path(__file__).resolve().parent.parent
 
 NAME = "default_dog"
 ROOT_POSITION = (0.0, 0.53, 0.0)   # the lumbosacral joint, above the hips
@@ -42,8 +43,10 @@ SMOOTHING_ROUNDS = 3               # weight smoothing along the skin
 
 # Bones in file order: name, parent, tail position (left side for l* bones: the dog's left is -z),
 # flesh radius around the bone (m, for the skin weights), dof with limits in degrees.
-# Rotation frames: each bone's axis turns about z only, so rz is the bend in the motion plane
-# (positive lifts the far end towards +y for a bone pointing +x: nose up, paw forward).
+# Each bone's ASF axis frame has the bone along one of its signed axes and its z axis as near the
+# motion plane's normal as the bone allows (exactly, for every bone but the shoulder blades), so
+# rz bends in the motion plane: positive turns the far end from +x towards +y (nose up, paw
+# forward). Right-side limits are the left's with rx and ry mirrored.
 FREE_SPINE = {"rx": (-15, 15), "ry": (-20, 20), "rz": (-20, 20)}
 BONES = [
     # torso: the spine from the pelvis forward
@@ -80,14 +83,14 @@ BONES = [
 ]
 
 
+_SIDED = {name[1:] for name, *_ in BONES if name.startswith("l") and name not in ("lowerback", "lowerneck")}
+
+
 def other_side(name):
     """The mirror partner's name (lfemur <-> rfemur); unpaired bones are their own."""
     if name[:1] in ("l", "r") and name[1:] in _SIDED:
         return {"l": "r", "r": "l"}[name[0]] + name[1:]
     return name
-
-
-_SIDED = {name[1:] for name, *_ in BONES if name.startswith("l") and name not in ("lowerback", "lowerneck")}
 
 
 def all_bones():
@@ -105,7 +108,7 @@ def all_bones():
 
 
 def joint_table():
-    """name -> (head, tail, radius, dof) in metres."""
+    """name -> (head, tail, flesh radius, dof, parent), metres, in file order."""
     table = {}
     ends = {"root": np.array(ROOT_POSITION)}
     for name, parent, tail, radius, dof in all_bones():
