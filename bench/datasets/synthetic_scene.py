@@ -62,7 +62,6 @@ def add_ground(scene, texture_path, centre, size):
     for loop, (u, v) in zip(uv.data, ((0, 0), (repeat, 0), (repeat, repeat), (0, repeat))):
         loop.uv = (u, v)
     material = bpy.data.materials.new("Ground")
-    material.use_nodes = True
     nodes = material.node_tree.nodes
     image_node = nodes.new("ShaderNodeTexImage")
     image_node.image = bpy.data.images.load(str(texture_path))

@@ -1,0 +1,152 @@
+"""One benchmark run: build (or reuse) a dataset, run the whole pipeline on it, score it.
+
+    .venv/bin/python -m bench.run --dataset davis:dog --out bench_out/davis_dog.json
+    tools/contour-mocap bench --dataset gltf:Fox.glb:Walk --out fox.json --frames 24
+
+The pipeline is `bench.pipeline.run(dataset_dir, reference, options) -> dict`; its return shape
+and the scores' definitions are in docs/benchmarks.md. Datasets are cached under
+bench_out/datasets/ so renders happen once.
+"""
+
+import argparse
+import importlib
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from contour_mocap.core import metrics
+from contour_mocap.core.errors import InputError
+
+from . import datasets
+from .datasets.joint_targets import joint_targets, rig_key
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_DATA_ROOT = REPO.parent / "shared" / "data"
+DEFAULT_CACHE = REPO / "bench_out" / "datasets"
+
+
+def add_arguments(parser):
+    parser.add_argument("--dataset", required=True, help="davis:<sequence>, gltf:<file.glb>:<action> or demo")
+    parser.add_argument("--out", required=True, type=Path, help="JSON file for the scores")
+    parser.add_argument("--reference", help="default_dog or a .glb/.fbx rig (default: the dataset's own rig)")
+    parser.add_argument("--data-root", type=Path, default=DEFAULT_DATA_ROOT,
+                        help="folder holding davis2016_480p/ and badja_joint_annotations/")
+    parser.add_argument("--frames", type=int, help="frames to render / track (default: the whole dataset)")
+    parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="where built datasets are kept")
+
+
+def default_reference(dataset):
+    own = dataset.meta["reference"]
+    return own["path"] if own["kind"] == "gltf" else "default_dog"
+
+
+def load_pipeline():
+    try:
+        return importlib.import_module("contour_mocap.bench.pipeline")
+    except ModuleNotFoundError as error:
+        if error.name != "contour_mocap.bench.pipeline":
+            raise
+        raise InputError("bench/pipeline.py is missing: the pipeline runner (Fit Initial Pose + Track Forward) "
+                         "is not written yet, so only the dataset could be built") from None
+
+
+def mean(values):
+    values = [v for v in values if v is not None and not np.isnan(v)]
+    return float(np.mean(values)) if values else None
+
+
+def rate(count, seconds):
+    return float(count / seconds) if seconds and seconds > 0 else None
+
+
+def number(value):
+    return None if value is None or np.isnan(value) else float(value)
+
+
+def score(dataset, result, reference):
+    """The JSON fields of issue 7 from a pipeline result (docs/benchmarks.md)."""
+    indices = [int(i) for i in result["frames"]]
+    initial = dataset.initial_frame
+    later = [k for k, i in enumerate(indices) if i > initial]   # after the initial fit
+    truth = {i: dataset.read_mask(i) for i in indices}
+    seg = [metrics.silhouette_iou(result["segmentation_masks"][k], truth[indices[k]]) for k in later]
+    model = [metrics.silhouette_iou(result["model_masks"][k], truth[indices[k]]) for k in later]
+
+    pixels, visible = dataset.joints_2d()
+    names = dataset.joint_names
+    predicted = np.full((len(indices), len(names), 2), np.nan)
+    for j, name in enumerate(names):
+        if name in result["joints_2d"]:
+            predicted[:, j] = np.asarray(result["joints_2d"][name], float).reshape(len(indices), 2)
+    rows = np.array([indices[k] for k in later], int)
+    scales = np.array([metrics.pck_scale(truth[i]) for i in rows])
+    sub_pred = predicted[later] if later else np.zeros((0, len(names), 2))
+    sub_truth, sub_vis = pixels[rows], visible[rows]
+
+    angle_error = None
+    truth_angles = dataset.angles()
+    if truth_angles is not None and rig_key(reference) == rig_key(default_reference(dataset)):
+        bones, values = truth_angles
+        guess = np.full((len(later), len(bones)), np.nan)
+        for b, bone in enumerate(bones):
+            if bone in result.get("angles", {}):
+                guess[:, b] = np.asarray(result["angles"][bone], float)[later]
+        angle_error = number(metrics.mean_angle_error_deg(guess, values[rows]))
+
+    timings = result.get("timings", {})
+    tracked = len(later)
+    return {
+        "segmentation": {"iou_mean": mean(seg), "fps": rate(len(indices), timings.get("segmentation_seconds"))},
+        "tracking": {
+            "silhouette_iou_mean": mean(model),
+            "pck_0.1": number(metrics.pck(sub_pred, sub_truth, sub_vis, scales, 0.1)),
+            "pck_0.2": number(metrics.pck(sub_pred, sub_truth, sub_vis, scales, 0.2)),
+            "pck_joints": int(np.count_nonzero(metrics.pck_candidates(sub_truth, sub_vis))),
+            "angle_error_deg": angle_error,
+            "fps": rate(tracked, timings.get("tracking_seconds")),
+        },
+        "timings": {k: float(v) for k, v in timings.items()},
+    }
+
+
+def peak_rss_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run(args):
+    started = time.perf_counter()
+    dataset = datasets.build(args.dataset, args.cache, args.data_root, args.frames)
+    built = time.perf_counter()
+    reference = args.reference or default_reference(dataset)
+    pipeline = load_pipeline()
+    options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
+               "data_root": str(args.data_root)}
+    result = pipeline.run(dataset.root, reference, options)
+    finished = time.perf_counter()
+    report = {"dataset": dataset.name, "reference": reference, "frames": len(result["frames"]),
+              **score(dataset, result, reference),
+              "total_seconds": finished - built, "dataset_seconds": built - started,
+              "peak_rss_mb": peak_rss_mb()}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    print(json.dumps(report))
+    return 0
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="bench.run", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except InputError as error:
+        print(f"bench: error: {error}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
