@@ -1,6 +1,6 @@
 """Headless commands. Each module defines NAME, HELP, add_arguments(parser) and run(args) -> int;
 COMMANDS fixes the order in which `--help` lists them."""
 
-from . import segment, solve
+from . import bench, segment, solve
 
-COMMANDS = (solve, segment)
+COMMANDS = (solve, segment, bench)
