@@ -138,11 +138,12 @@ def clip_transaction(context, clip):
     scene = context.scene
     snap = _snapshot(scene)
     work = clip.copy()
+    scene.active_clip = work  # a real user before the Clip Editor's extra one; Blender's solver sets it too
     try:
         yield work
     except BaseException:
-        bpy.data.movieclips.remove(work)
         _restore(scene, snap)
+        bpy.data.movieclips.remove(work)
         raise
     _restore(scene, snap, frames_only=True)
     name = clip.name

@@ -366,3 +366,54 @@ def test_solver_agrees_with_core_distortion(footage, blender, tmp_path, model, p
     assert clip.tracking.reconstruction.average_error < 0.02
     assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
     assert path_error(solved_centres(bpy)) < 0.001
+
+
+def _angle_deg(r):
+    return np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def test_tripod_solve_of_a_panning_camera(footage, blender, tmp_path):
+    """A camera that only turns: the tripod solver recovers every frame's rotation."""
+    bpy = blender
+    _load_clip(bpy, footage)
+    path = [look_at((0.0, -7.0, 1.6), (-2.0 + 4.0 * s, 1.0, 0.6 + 0.5 * s)) for s in np.linspace(0, 1, FRAMES)]
+    names, points = ground_truth_points()
+    cams = [FrameCamera(TRUE_INTRINSICS, m) for m in path]
+    tracks = []
+    for i, name in enumerate(names):
+        pixels = np.array([c.project(points[i])[0] for c in cams])
+        depth = np.array([c.depth(points[i])[0] for c in cams])
+        inside = np.flatnonzero((depth > 0) & np.all((pixels > 8) & (pixels < (WIDTH - 8, HEIGHT - 8)), axis=1))
+        run = inside[: np.argmax(np.diff(np.append(inside, 10 ** 6)) != 1) + 1] if len(inside) else inside
+        if len(run) >= 15:  # the first contiguous run in view
+            tracks.append(Track(name, run + 1, pixels[run]))
+    write_tracks_csv(tmp_path / "pan.csv", tracks)
+    settings = bpy.context.scene.contour_mocap_camera
+    settings.tripod, settings.focal_length, settings.sensor_width = True, LENS, SENSOR
+    assert bpy.ops.contour_mocap.import_tracks(filepath=str(tmp_path / "pan.csv")) == {'FINISHED'}
+    clip = bpy.context.scene.active_clip
+    assert clip.tracking.settings.use_tripod_solver
+    recon = clip.tracking.reconstruction
+    assert recon.is_valid and recon.average_error < 0.3 and len(recon.cameras) == FRAMES
+    solved = {c.frame: np.array(c.matrix)[:3, :3] for c in recon.cameras}
+    true_rel = [path[0][:3, :3].T @ m[:3, :3] for m in path]
+    solved_rel = [solved[1].T @ solved[f] for f in range(1, FRAMES + 1)]
+    errors = [_angle_deg(t.T @ s) for t, s in zip(true_rel, solved_rel)]
+    assert max(errors) < 0.1
+    assert _angle_deg(true_rel[-1]) > 20  # the pan is real
+
+
+def test_chosen_keyframes_are_used(footage, blender, tmp_path):
+    bpy = blender
+    _load_clip(bpy, footage)
+    write_tracks_csv(tmp_path / "tracks.csv", ground_truth_tracks())
+    settings = bpy.context.scene.contour_mocap_camera
+    settings.auto_keyframes, settings.keyframe_a, settings.keyframe_b = False, 5, 25
+    assert bpy.ops.contour_mocap.import_tracks(filepath=str(tmp_path / "tracks.csv")) == {'FINISHED'}
+    clip = bpy.context.scene.active_clip
+    tracking_object = clip.tracking.objects.active
+    assert not clip.tracking.settings.use_keyframe_selection
+    assert (tracking_object.keyframe_a, tracking_object.keyframe_b) == (5, 25)
+    assert clip.tracking.reconstruction.average_error < 0.3
+    assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
+    assert path_error(solved_centres(bpy)) < 0.01
