@@ -5,7 +5,9 @@ and turned into triangles by naive surface nets: one vertex per grid cell the su
 (the mean of the crossings on the cell's edges), one quad per grid edge with a sign change
 joining the four cells around it. Every crossing edge has exactly four cells around it once the
 grid has a margin of outside cells, so the result is closed and its quads are wound outwards by
-construction, with no lookup tables. Negative distance is inside.
+construction, with no lookup tables. Features thinner than a cell are first thickened at a few
+samples (`well_composed`) so that no cell holds two pieces of surface, which keeps the result a
+manifold. Negative distance is inside.
 """
 
 import numpy as np
@@ -90,24 +92,21 @@ def _components(member):
     return roots.sum(-1)
 
 
+# Each cell face as its four corners (a, b, c, d), ordered so that (a, d) and (b, c) are diagonals.
+_FACES = [tuple(k for k, c in enumerate(_CORNERS) if c[axis] == side) for axis in range(3) for side in (0, 1)]
+
+
 def _critical_cells(inside):
-    """Cells whose surface patch would not be one disc: a cell's inside corners, or its outside
-    corners, fall apart into two groups (this covers checkerboard faces as well)."""
+    """Cells whose surface patch would not be one disc: the cell's inside corners, or its outside
+    corners, fall apart into two groups, or one of its faces is a checkerboard (its diagonals
+    disagree, so the mesh edge across that face would join four triangles)."""
     corners = np.stack([inside[dx:dx + inside.shape[0] - 1, dy:dy + inside.shape[1] - 1,
                                dz:dz + inside.shape[2] - 1] for dx, dy, dz in _CORNERS], axis=-1)
-    split = (_components(corners) > 1) | (_components(~corners) > 1)
-    face_pairs = []
-    for axis in range(3):
-        # a checkerboard face: the two diagonals of one cell face disagree
-        for side in (0, 1):
-            face = [k for k, c in enumerate(_CORNERS) if c[axis] == side]
-            a, b, c, d = face          # corners ordered so (a, d) and (b, c) are the diagonals
-            face_pairs.append((a, b, c, d))
-    checker = np.zeros(split.shape, bool)
-    for a, b, c, d in face_pairs:
-        checker |= (corners[..., a] == corners[..., d]) & (corners[..., b] == corners[..., c]) \
+    critical = (_components(corners) > 1) | (_components(~corners) > 1)
+    for a, b, c, d in _FACES:
+        critical |= (corners[..., a] == corners[..., d]) & (corners[..., b] == corners[..., c]) \
             & (corners[..., a] != corners[..., b])
-    return split | checker
+    return critical
 
 
 def well_composed(values):

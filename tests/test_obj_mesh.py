@@ -89,7 +89,7 @@ def test_truncated_file_is_a_parse_error(tmp_path):
     assert error.value.line == 5
 
 
-def _blender_vertices_and_loops(bpy, obj):
+def _blender_vertices_and_polygons(obj):
     mesh = obj.data
     vertices = np.empty(len(mesh.vertices) * 3)
     mesh.vertices.foreach_get("co", vertices)
@@ -106,7 +106,7 @@ def test_blender_reads_what_we_write_and_we_read_what_blender_writes(blender, tm
     bpy.ops.wm.obj_export(filepath=str(exported), export_selected_objects=True,
                           forward_axis="Y", up_axis="Z", export_materials=False)
     ours = read_obj(exported)
-    vertices, polygons = _blender_vertices_and_loops(bpy, sphere)
+    vertices, polygons = _blender_vertices_and_polygons(sphere)
     assert np.abs(ours.vertices - vertices).max() < 1e-6
     assert len(ours.triangles) == sum(len(p) - 2 for p in polygons)
     fans = [[p[0], p[i], p[i + 1]] for p in polygons for i in range(1, len(p) - 1)]
@@ -118,6 +118,6 @@ def test_blender_reads_what_we_write_and_we_read_what_blender_writes(blender, tm
     bpy.ops.object.select_all(action="DESELECT")
     bpy.ops.wm.obj_import(filepath=str(written), forward_axis="Y", up_axis="Z")
     imported = bpy.context.selected_objects[0]
-    vertices, polygons = _blender_vertices_and_loops(bpy, imported)
+    vertices, polygons = _blender_vertices_and_polygons(imported)
     assert np.abs(vertices - ours.vertices).max() < 1e-6
     assert [list(p) for p in polygons] == ours.triangles.tolist()
