@@ -6,7 +6,8 @@ bpy.utils.register_classes_factory; MODULES fixes the registration order.
 
 from . import io_formats
 from . import reference_model
+from . import default_dog
 from . import camera
 from . import segment
 
-MODULES = (io_formats, reference_model, camera, segment,)
+MODULES = (io_formats, reference_model, default_dog, camera, segment,)
