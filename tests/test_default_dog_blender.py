@@ -21,7 +21,11 @@ def test_add_default_dog_makes_a_reference_model(blender):
     for name in ("pelvis", "sacrum"):
         assert model.skeleton.locked[model.skeleton.index(name)]
 
-    # pose some legs and the neck, then compare Blender's skin with the core's
+    # pose some legs and the neck, then compare Blender's skin with the core's (limits muted:
+    # the random pose may leave them, and the core reads the unclamped basis)
+    for pose_bone in armature.pose.bones:
+        for constraint in pose_bone.constraints:
+            constraint.mute = True
     rng = np.random.default_rng(4)
     for name in ("lfemur", "rhumerus", "lowerneck", "tail2", "ltibia"):
         pose_bone = armature.pose.bones[name]
