@@ -5,7 +5,7 @@ ground-truth mask (camera conventions checked end to end)."""
 import numpy as np
 import pytest
 
-from contour_mocap.bench.datasets import badja, davis, gltf
+from contour_mocap.bench.datasets import badja, davis, demo, gltf
 from contour_mocap.bench.datasets.contract import Dataset
 from contour_mocap.bench.datasets.joint_targets import joint_targets
 
@@ -81,3 +81,18 @@ def test_gltf_fox_render_masks_and_projected_joints(blender, tmp_path):
     # joint targets for the same rig are its own bones
     targets = joint_targets(dataset, str(glb))
     assert targets["b_Head_05:head"] == ("b_Head_05", "head")
+
+
+def test_demo_dog_walks_then_sits_on_its_masks(blender, tmp_path):
+    dataset = Dataset.open(demo.build(tmp_path / "demo", frames=10, width=320, height=180))
+    assert len(dataset) == 10
+    hits, total = joints_in_masks(dataset)
+    assert total >= 10 * 30 and hits >= 0.85 * total
+    world = dataset.joints_3d()
+    frame = dataset.subject_frame()
+    local = frame.to_local(world.reshape(-1, 3)).reshape(world.shape)
+    centre = local.mean(axis=1)
+    assert centre[4, 0] > centre[0, 0] + 0.1        # it walks forward along the subject x
+    assert centre[-1, 1] < centre[0, 1] - 0.05      # and ends lower, seated
+    names, angles = dataset.angles()
+    assert "lfemur" in names and np.isfinite(angles[:, names.index("lfemur")]).all()

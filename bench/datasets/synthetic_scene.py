@@ -105,14 +105,13 @@ def camera_path(frame, targets, length, count):
     return matrices
 
 
-def smooth_targets(points):
-    """(F, 3) look-at points: a straight-line fit through per-frame centres (a steady operator)."""
+def smooth_targets(points, sigma=6.0):
+    """(F, 3) look-at points: per-frame centres under a Gaussian moving average (a steady
+    operator who follows the animal without copying every bob)."""
     p = np.asarray(points, float)
     t = np.arange(len(p), dtype=float)
-    if len(p) < 2:
-        return p.copy()
-    coeffs = np.polyfit(t, p, 1)
-    return np.outer(t, coeffs[0]) + coeffs[1]
+    weights = np.exp(-0.5 * ((t[:, None] - t[None, :]) / sigma) ** 2)
+    return (weights @ p) / weights.sum(axis=1, keepdims=True)
 
 
 def add_camera(scene, width, height, length):

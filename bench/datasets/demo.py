@@ -1,0 +1,96 @@
+"""`demo`: the default dog walking, then sitting (the paper's two results), filmed by the moving
+camera of synthetic_scene over a textured ground. The motion is bench/datasets/dog_motion.py,
+posed directly on the armature frame by frame (no keys: the ground truth is read back from the
+posed armature, so what is rendered is what is scored)."""
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+from mathutils import Matrix, Quaternion
+
+from contour_mocap.core.errors import InputError
+from contour_mocap.core.obj_mesh import read_obj
+
+from . import dog_motion, synthetic_scene
+from .contract import write_meta
+
+ASSETS = Path(__file__).resolve().parent.parent.parent / "assets" / "default_dog"
+FPS = 24
+DEFAULT_FRAMES = 84
+PIVOT_BONE = "lowerback"   # its head is the ASF root: the body pitches about it
+
+
+def add_default_dog(context):
+    """The default dog's armature and skinned mesh: (armature, mesh)."""
+    if hasattr(bpy.types, "CONTOUR_MOCAP_OT_add_default_dog"):
+        bpy.ops.contour_mocap.add_default_dog()
+        armature = next(o for o in context.scene.objects if o.type == "ARMATURE")
+        mesh = next(o for o in context.scene.objects if o.type == "MESH" and o.parent is armature)
+        return armature, mesh
+    from contour_mocap.operators.rig_bridge import create_skinned_mesh
+
+    if bpy.ops.contour_mocap.import_asf(filepath=str(ASSETS / "default_dog.asf")) != {"FINISHED"}:
+        raise InputError(f"could not import {ASSETS / 'default_dog.asf'}")
+    armature = context.view_layer.objects.active
+    obj = read_obj(ASSETS / "default_dog.obj")
+    mesh = create_skinned_mesh(context, "default_dog", obj.vertices, obj.triangles, armature)
+    armature.select_set(True)
+    mesh.select_set(True)
+    context.view_layer.objects.active = mesh
+    if bpy.ops.contour_mocap.import_wgt(filepath=str(ASSETS / "default_dog.wgt")) != {"FINISHED"}:
+        raise InputError(f"could not import {ASSETS / 'default_dog.wgt'}")
+    return armature, mesh
+
+
+def in_plane_axes(armature, names):
+    """Each bone's local axis that is the armature's +z (the motion-plane normal) at rest."""
+    axes = {}
+    for name in names:
+        rest = np.array(armature.data.bones[name].matrix_local)[:3, :3]
+        axes[name] = rest.T @ np.array([0.0, 0.0, 1.0])
+    return axes
+
+
+def poser(context, armature, motion):
+    """set_pose(i): the armature at clip frame i of `motion`."""
+    names = [n for n in motion.angles if n in armature.pose.bones]
+    axes = in_plane_axes(armature, names)
+    for name in names:
+        armature.pose.bones[name].rotation_mode = "QUATERNION"
+    base = armature.matrix_world.copy()
+    pivot = np.array(armature.data.bones[PIVOT_BONE].head_local)
+
+    def set_pose(i):
+        for name in names:
+            armature.pose.bones[name].rotation_quaternion = Quaternion(axes[name], float(motion.angles[name][i]))
+        lift = Matrix.Translation((float(pivot[0] + motion.root_x[i]), float(pivot[1] + motion.root_dy[i]), float(pivot[2])))
+        pitch = Matrix.Rotation(float(motion.root_pitch[i]), 4, "Z")
+        armature.matrix_world = base @ lift @ pitch @ Matrix.Translation(tuple(-pivot))
+        context.view_layer.update()
+
+    return set_pose
+
+
+def build(out_dir, frames=None, width=854, height=480):
+    """Render the demo dataset into out_dir."""
+    count = int(frames or DEFAULT_FRAMES)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if not hasattr(bpy.types, "CONTOUR_MOCAP_OT_import_asf"):
+        import contour_mocap
+        contour_mocap.register()
+    context = bpy.context
+    scene = context.scene
+    scene.render.fps = FPS
+    armature, mesh = add_default_dog(context)
+    motion = dog_motion.walk_then_sit(count)
+    set_pose = poser(context, armature, motion)
+    forward = np.array(armature.matrix_world)[:3, 0]   # the dog's nose points along its +x
+    walk, sit, hold = dog_motion.phases(count)
+    reference = {"kind": "default_dog", "path": str(ASSETS), "action": None,
+                 "motion": {"walk_frames": walk, "sit_frames": sit, "hold_frames": hold}}
+    meta = synthetic_scene.film(scene, armature, [mesh], set_pose, count, out_dir, forward_hint=forward,
+                                leaf_tails=True, name="demo", reference=reference, fps=FPS,
+                                width=width, height=height, seed=7)
+    write_meta(out_dir, meta)
+    return Path(out_dir)
