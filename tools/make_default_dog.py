@@ -378,44 +378,84 @@ def write(out_dir):
     return {name: out_dir / name for name in files}
 
 
-def render(obj_path, out_dir, size=(720, 450)):
-    """Workbench pictures of the mesh from the dog's left side and from three-quarters front.
+# A trotting pose for the pictures, in ASF dof degrees (all within the limits).
+PICTURE_POSE = {"lfemur": {"rz": 35}, "ltibia": {"rz": -45}, "lhindpaw": {"rz": 40},
+                "rfemur": {"rz": -20}, "rhumerus": {"rz": 30}, "rradius": {"rz": -70},
+                "rforepaw": {"rz": -60}, "lhumerus": {"rz": -15}, "lowerneck": {"rz": -15},
+                "head": {"rz": 20, "ry": 15}, "tail1": {"rz": -40}, "tail2": {"ry": 25}, "tail3": {"ry": 25}}
+
+
+def posed_mesh(out_dir, pose=PICTURE_POSE):
+    """The shipped dog posed by the core's Acclaim kinematics and linear blend skinning."""
+    from contour_mocap.core.amc import AmcMotion
+    from contour_mocap.core.asf import read_asf
+    from contour_mocap.core.asf_rig import amc_basis, asf_rig
+    from contour_mocap.core.obj_mesh import read_obj
+    from contour_mocap.core.skeleton import forward_kinematics
+    from contour_mocap.core.skinning import SkinWeights, linear_blend_skinning, skinning_matrices
+    from contour_mocap.core.wgt import read_wgt
+
+    out_dir = Path(out_dir)
+    asf, mesh = read_asf(out_dir / f"{NAME}.asf"), read_obj(out_dir / f"{NAME}.obj")
+    weights = read_wgt(out_dir / f"{NAME}.wgt")
+    rig = asf_rig(asf)
+    channels = {name: np.array([[values.get(axis, 0.0) for axis in asf.bone(name).dof]])
+                for name, values in pose.items()}
+    motion = AmcMotion(frame_numbers=np.array([1]), channels=channels, angle_unit="deg")
+    world = forward_kinematics(rig.skeleton, amc_basis(rig, motion)[0])
+    index = np.array([rig.skeleton.index(name) for name in weights.joints])
+    vertices = linear_blend_skinning(mesh.vertices, SkinWeights(index[weights.indices], weights.weights),
+                                     skinning_matrices(rig.skeleton, world))
+    return ObjMesh(vertices, mesh.triangles)
+
+
+def render(asset_dir, out_dir, size=(720, 450)):
+    """Workbench pictures: the rest pose from the dog's left side and from three-quarters front,
+    and PICTURE_POSE from three-quarters front.
 
     Blender's OBJ importer turns the file's y-up frame into Blender's z-up one, so the dog's
     left (-z in the file) faces Blender's +y.
     """
+    import tempfile
+
     import bpy
     from mathutils import Vector
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.wm.obj_import(filepath=str(obj_path))
-    dog = bpy.context.selected_objects[0]
-    for polygon in dog.data.polygons:
-        polygon.use_smooth = True
-    dog.color = (0.78, 0.6, 0.38, 1.0)
-    bpy.ops.mesh.primitive_plane_add(size=4.0, location=(0.25, 0.0, 0.0))
-    bpy.context.active_object.color = (0.55, 0.6, 0.55, 1.0)
-    scene = bpy.context.scene
-    scene.render.engine = "BLENDER_WORKBENCH"
-    scene.display.shading.light = "STUDIO"
-    scene.display.shading.color_type = "OBJECT"
-    scene.display.shading.show_shadows = True
-    scene.display.shading.show_cavity = True
-    scene.render.resolution_x, scene.render.resolution_y = size
-    scene.render.image_settings.file_format = "PNG"
-    camera = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
-    scene.collection.objects.link(camera)
-    scene.camera = camera
-    camera.data.lens = 50.0
-    target = Vector((0.27, 0.0, 0.42))
+    posed = Path(tempfile.mkdtemp()) / "posed.obj"
+    posed.write_text(format_obj(posed_mesh(asset_dir)))
+    shots = (("side", Path(asset_dir) / f"{NAME}.obj", (0.27, 3.0, 0.42)),
+             ("three_quarter", Path(asset_dir) / f"{NAME}.obj", (2.0, 1.9, 1.1)),
+             ("posed", posed, (2.0, 1.9, 1.1)))
     paths = []
-    for view, place in (("side", (0.27, 3.0, 0.42)), ("three_quarter", (2.0, 1.9, 1.1))):
+    for view, obj_path, place in shots:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        bpy.ops.wm.obj_import(filepath=str(obj_path))
+        dog = bpy.context.selected_objects[0]
+        for polygon in dog.data.polygons:
+            polygon.use_smooth = True
+        dog.color = (0.78, 0.6, 0.38, 1.0)
+        bpy.ops.mesh.primitive_plane_add(size=4.0, location=(0.25, 0.0, 0.0))
+        bpy.context.active_object.color = (0.55, 0.6, 0.55, 1.0)
+        scene = bpy.context.scene
+        scene.render.engine = "BLENDER_WORKBENCH"
+        scene.display.shading.light = "STUDIO"
+        scene.display.shading.color_type = "OBJECT"
+        scene.display.shading.show_shadows = True
+        scene.display.shading.show_cavity = True
+        scene.render.resolution_x, scene.render.resolution_y = size
+        scene.render.image_settings.file_format = "PNG"
+        camera = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+        scene.collection.objects.link(camera)
+        scene.camera = camera
+        camera.data.lens = 50.0
         camera.location = place
-        camera.rotation_euler = (target - Vector(place)).to_track_quat("-Z", "Y").to_euler()
+        camera.rotation_euler = (Vector((0.27, 0.0, 0.42)) - Vector(place)).to_track_quat("-Z", "Y").to_euler()
         path = Path(out_dir) / f"{NAME}_{view}.png"
         scene.render.filepath = str(path)
         bpy.ops.render.render(write_still=True)
         paths.append(path)
+    posed.unlink()
+    posed.parent.rmdir()
     return paths
 
 
@@ -423,11 +463,11 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=str(REPO / "assets" / NAME), help="output folder")
     parser.add_argument("--render", metavar="DIR",
-                        help="also render side and three-quarter pictures (PNG) into DIR (needs bpy)")
+                        help="also render pictures of the rest pose and a trotting pose (PNG) into DIR (needs bpy)")
     args = parser.parse_args(argv)
     paths = write(args.out)
     if args.render:
-        paths.update({p.name: p for p in render(paths[f"{NAME}.obj"], args.render)})
+        paths.update({p.name: p for p in render(args.out, args.render)})
     for path in paths.values():
         print(path)
     return 0
