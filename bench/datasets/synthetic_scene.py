@@ -22,7 +22,7 @@ from contour_mocap.core.subject_frame import SubjectFrame
 from .contract import intrinsics_to_json, matrix_to_json, points_to_json
 
 LENS_MM, SENSOR_MM = 35.0, 36.0
-SUBJECT_SHARE = 0.55       # the animal's length spans about this share of the image width
+SUBJECT_SHARE = 0.5        # the joints span at most this share of the image width / height
 ARC_DEGREES = 30.0         # the camera's azimuth sweeps this much over the clip
 ELEVATION_DEGREES = 8.0
 DOLLY = 0.12               # relative change of the camera distance over the clip
@@ -87,12 +87,13 @@ def look_at(position, target, up=(0.0, 0.0, 1.0)):
     return m
 
 
-def camera_path(frame, targets, length, count):
+def camera_path(frame, targets, length, rise, count, aspect):
     """Camera-to-world per frame: a slow arc about the up axis and a dolly, on the +z side of
-    the subject frame (side-on), looking at each frame's target, far enough that `length`
-    metres span SUBJECT_SHARE of the image width."""
-    half_fov = math.atan(SENSOR_MM / 2.0 / LENS_MM)
-    distance = length / SUBJECT_SHARE / 2.0 / math.tan(half_fov)
+    the subject frame (side-on), looking at each frame's target, far enough that the joints'
+    `length` spans at most SUBJECT_SHARE of the image width and their `rise` at most
+    SUBJECT_SHARE of its height (the mesh reaches past the joints)."""
+    tan_half = SENSOR_MM / 2.0 / LENS_MM
+    distance = max(length / tan_half, rise / (tan_half / aspect)) / SUBJECT_SHARE / 2.0
     x, up, z = frame.axes[:, 0], frame.axes[:, 1], frame.axes[:, 2]
     elevation = math.radians(ELEVATION_DEGREES)
     matrices = []
@@ -267,8 +268,10 @@ def film(scene, armature, subjects, set_pose, count, out_dir, *, forward_hint, l
     for i in range(count):
         set_pose(i)
         angles.append(posed_angles(armature, bones, frame))
-    length = float(np.ptp(frame.to_local(world_joints[0])[:, 0]))
-    centres = world_joints.mean(axis=1)
+    local = frame.to_local(world_joints.reshape(-1, 3)).reshape(world_joints.shape)
+    length = float(np.ptp(local[0, :, 0]))
+    rise = float(np.ptp(local[:, :, 1]))
+    centres = (world_joints.min(axis=1) + world_joints.max(axis=1)) / 2.0   # box centres
     targets = smooth_targets(centres)
     span = float(np.ptp(centres[:, :2], axis=0).max()) + length
 
@@ -278,7 +281,7 @@ def film(scene, armature, subjects, set_pose, count, out_dir, *, forward_hint, l
     cv2.imwrite(str(texture_path), texture)
     add_ground(scene, texture_path, targets.mean(axis=0), size=max(8.0 * length, 3.0 * span))
     camera = add_camera(scene, width, height, length)
-    matrices = camera_path(frame, targets, length, count)
+    matrices = camera_path(frame, targets, length, rise, count, width / height)
     prepare_render(scene)
     footage_shading(scene)
     render_pass(scene, camera, matrices, set_pose, out_dir / "frames", stems)
