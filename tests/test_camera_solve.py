@@ -187,8 +187,12 @@ def test_solve_camera_recovers_the_true_path(footage, blender):
     assert len(bpy.data.movieclips) == 1 and clip.name == "frame_0001.png"
 
     assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
-    assert path_error(solved_centres(bpy)) < 0.01
+    error = path_error(solved_centres(bpy))
     mean, count = marker_reprojection(bpy)
+    print(f"\nsolve: {len(clip.tracking.tracks)} tracks, error {recon.average_error:.3f} px, focal "
+          f"{clip.tracking.camera.focal_length:.2f} mm (true {LENS}), path error {100 * error:.3f} % of its length, "
+          f"P_f reprojection {mean:.3f} px over {count} markers")
+    assert error < 0.01
     assert count > 500 and mean < 0.3
 
 
@@ -205,8 +209,10 @@ def test_imported_ground_truth_tracks_solve_to_the_same_accuracy(footage, blende
     recon = clip.tracking.reconstruction
     assert recon.is_valid and recon.average_error < 0.3
     assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
-    assert path_error(solved_centres(bpy)) < 0.01
-    assert marker_reprojection(bpy)[0] < 0.3
+    error, (mean, _) = path_error(solved_centres(bpy)), marker_reprojection(bpy)
+    print(f"\nimported {suffix}: {len(tracks)} tracks, error {recon.average_error:.4f} px, focal "
+          f"{clip.tracking.camera.focal_length:.3f} mm, path error {100 * error:.4f} %, P_f {mean:.4f} px")
+    assert error < 0.01 and mean < 0.3
 
 
 def test_ground_from_three_tracks_puts_the_ground_in_the_x_z_plane(footage, blender, tmp_path):
