@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from .errors import InputError
-from .segment_colour import ColourModel
+from .segment_colour import ColourModel, fit_gmm
 from .segment_flow import MaskWarper
 
 # GrabCut seeds its GMMs with k-means on OpenCV's global RNG: seeding it before each call makes
@@ -25,25 +25,23 @@ RNG_SEED = 0x5EED
 
 @dataclass(frozen=True)
 class SegmentSettings:
-    """Tuning of the propagation; radii are in pixels of the working scale."""
+    """Tuning of the propagation; distances are in pixels of the full-size frame."""
 
-    work_scale: float = 0.5         # GrabCut and flow run at this fraction of the frame size
-    inner_radius: int = 6           # sure subject: the moved mask eroded by this much
-    outer_radius: int = 16          # sure background: beyond the moved mask dilated by this much
-    motion_gain: float = 0.0        # ... plus this times the subject's speed (px/frame): fast
-    max_outer_radius: int = 48      # motion makes the flow, so the moved mask, less certain
-    colour_confidence: float = 2.0  # |log ratio| past which the band takes the colour's side
+    work_scale: float = 0.35        # GrabCut and flow run at this fraction of the frame size
+    inner_radius: float = 8.0       # sure subject: the moved mask eroded by this much
+    outer_radius: float = 32.0      # sure background: beyond the moved mask dilated by this much
+    motion_gain: float = 1.0        # ... plus this times the subject's speed (px/frame): fast
+    max_outer_radius: float = 96.0  # motion makes the flow, so the moved mask, less certain
     keep: str = "overlapping"       # "overlapping": pieces mostly inside the moved mask; "largest"
-    anchor_radius: int = 2          # pieces of the cut mostly within this of the moved mask stay
+    anchor_radius: float = 4.0      # pieces of the cut mostly within this of the moved mask stay
     fill_holes: bool = True
     max_hole_fraction: float = 0.02  # holes larger than this fraction of the frame stay open
     lost_shrink: float = 0.3        # cut smaller than this fraction of the moved mask: lost
     jump_fraction: float = 0.5      # centroid moved more than this times the subject's size: lost
     flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST
-    background_from_sure: bool = True  # background GMM from sure background only
     relocate: bool = True           # shift the moved mask onto the key frames' colours if clearly better
-    relocate_reach: int = 8         # px searched around the moved mask, plus twice the speed
-    relocate_margin: float = 0.05   # agreement gain (per mask pixel, -1..1 scale) needed to move
+    relocate_reach: float = 16.0    # px searched around the moved mask, plus twice the speed
+    relocate_margin: float = 0.02   # agreement gain (per mask pixel, -1..1 scale) needed to move
 
     def __post_init__(self):
         if not 0.1 <= self.work_scale <= 1.0:
@@ -52,6 +50,10 @@ class SegmentSettings:
             raise InputError(f"keep must be 'overlapping' or 'largest', got {self.keep!r}")
         if self.inner_radius < 1 or self.outer_radius < 1:
             raise InputError("inner_radius and outer_radius must be at least 1 pixel")
+
+    def work(self, distance):
+        """A full-frame distance in whole pixels of the working scale (at least 1)."""
+        return max(int(round(distance * self.work_scale)), 1)
 
 
 @dataclass
@@ -93,12 +95,12 @@ def _disc(radius):
 def cut(image, prior, colour, settings, speed=0.0):
     """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool.
 
-    `speed` (px/frame at the working scale) widens the band where the cut may move the edge."""
+    `speed` (full-frame px per frame) widens the band where the cut may move the edge."""
     height, width = prior.shape
     prior8 = prior.astype(np.uint8)
-    inner = cv2.erode(prior8, _disc(settings.inner_radius)) > 0
-    radius = int(min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius))
-    outer = cv2.dilate(prior8, _disc(radius)) > 0
+    inner = cv2.erode(prior8, _disc(settings.work(settings.inner_radius))) > 0
+    radius = min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius)
+    outer = cv2.dilate(prior8, _disc(settings.work(radius))) > 0
     rows = np.flatnonzero(outer.any(axis=1))
     cols = np.flatnonzero(outer.any(axis=0))
     margin = 8
@@ -107,28 +109,22 @@ def cut(image, prior, colour, settings, speed=0.0):
     crop = np.ascontiguousarray(image[y0:y1, x0:x1])
     prior_c, inner_c, outer_c = prior[y0:y1, x0:x1], inner[y0:y1, x0:x1], outer[y0:y1, x0:x1]
     ratio = colour.log_ratio(crop)
+    # With both models frozen GrabCut decides the probable pixels from colour and edges alone;
+    # the moved mask speaks through the sure pixels. (Making strong key-frame colours sure too
+    # helped dog-agility a little and broke dog, whose coat is the colour of the dry grass.)
     labels = np.full(prior_c.shape, cv2.GC_BGD, np.uint8)
     labels[outer_c] = cv2.GC_PR_BGD
     labels[prior_c] = cv2.GC_PR_FGD
-    band = outer_c & ~inner_c
-    confident = settings.colour_confidence
-    labels[band & (ratio > confident)] = cv2.GC_PR_FGD
-    labels[band & (ratio < -confident)] = cv2.GC_PR_BGD
     labels[inner_c & (ratio > 0)] = cv2.GC_FGD
     is_subject = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     if is_subject.all() or not is_subject.any():
         return prior
-    # The background GMM comes from this frame's own surroundings (it changes as the camera
-    # moves); the subject's is the key frames' one, frozen.
-    background_gmm = np.zeros((1, 65))
-    scratch_gmm = np.zeros((1, 65))
-    cv2.setRNGSeed(RNG_SEED)
-    learn = labels.copy()
-    if settings.background_from_sure:
-        sure = learn == cv2.GC_BGD
-        if sure.sum() >= 64:
-            learn[~sure] = cv2.GC_PR_FGD  # the band may hold subject: keep it out of the background model
-    cv2.grabCut(crop, learn, None, background_gmm, scratch_gmm, 0, cv2.GC_INIT_WITH_MASK)
+    # The background GMM comes from this frame's sure background near the subject (it changes
+    # as the camera moves, and the band may hold subject); the subject's is the key frames', frozen.
+    sure = labels == cv2.GC_BGD
+    if sure.sum() < 64:
+        sure = (labels == cv2.GC_BGD) | (labels == cv2.GC_PR_BGD)
+    background_gmm = fit_gmm(crop[sure])
     cv2.grabCut(crop, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
     result = np.zeros((height, width), bool)
     result[y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
@@ -141,7 +137,7 @@ def relocate(image, prior, colour, speed, settings):
     Optical flow loses fast, blurred limbs and lets the mask slide onto the background; the key
     frames' colours say where the subject is. The mask moves only if that agrees clearly better.
     """
-    reach = int(min(settings.relocate_reach + 2 * speed, settings.max_outer_radius))
+    reach = settings.work(min(settings.relocate_reach + 2 * speed, settings.max_outer_radius))
     height, width = prior.shape
     rows = np.flatnonzero(prior.any(axis=1))
     cols = np.flatnonzero(prior.any(axis=0))
@@ -274,10 +270,12 @@ class Propagator:
         small = self._small(image)
         grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
         moved = [self._mask] if self._excluded is None else [self._mask, self._excluded]
-        moved, speed = self._warper.warp(self._grey, grey, *moved)
+        moved, flow_length = self._warper.warp(self._grey, grey, *moved)
         prior = moved[0] > 0.5
+        # how fast the subject moves, full-frame px per frame (its fast parts: limbs, tail)
+        speed = float(np.percentile(flow_length[prior], 90)) / self.settings.work_scale if prior.any() else 0.0
         if self.settings.relocate and prior.any():
-            shift = relocate(small, prior, self._colour, float(np.percentile(speed[prior], 90)), self.settings)
+            shift = relocate(small, prior, self._colour, speed, self.settings)
             if shift != (0, 0):
                 moved = [_shifted(m, shift) for m in moved]
                 prior = moved[0] > 0.5
@@ -285,9 +283,8 @@ class Propagator:
             result, reason = prior, lost_reason(prior, prior, self.work_shape, self._key_area, self.settings)
             carried = self._mask  # hold the last position: the subject may come back
         else:
-            result = cut(small, prior, self._colour, self.settings,
-                         float(np.percentile(speed[prior], 90)))
-            anchor = cv2.dilate(prior.astype(np.uint8), _disc(self.settings.anchor_radius)) > 0
+            result = cut(small, prior, self._colour, self.settings, speed)
+            anchor = cv2.dilate(prior.astype(np.uint8), _disc(self.settings.work(self.settings.anchor_radius))) > 0
             result = clean(result, anchor, self.settings)
             reason = lost_reason(result, prior, self.work_shape, self._key_area, self.settings)
             if reason.startswith("subject lost"):

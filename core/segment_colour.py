@@ -18,6 +18,40 @@ def _bin_index(image):
     return (q[..., 0] * _BINS + q[..., 1]) * _BINS + q[..., 2]
 
 
+_COMPONENTS = 5           # cv2.grabCut's GMMs have 5 components
+_SAMPLES = 3000           # pixels a GMM is fitted on (enough for 5 colours, and fast)
+
+
+def fit_gmm(pixels, seed=None):
+    """A 5-component colour GMM in cv2.grabCut's layout (1x65 float64: weights, means, covariances).
+
+    Fitted on a sample of the pixels with k-means, as GrabCut itself starts its models, but
+    without GrabCut's pass over every pixel of the crop.
+    """
+    seed = RNG_SEED if seed is None else seed
+    pixels = np.asarray(pixels, np.float32).reshape(-1, 3)
+    if len(pixels) > _SAMPLES:
+        pixels = pixels[np.random.default_rng(seed).choice(len(pixels), _SAMPLES, replace=False)]
+    count = min(_COMPONENTS, len(pixels))
+    cv2.setRNGSeed(seed)
+    _, labels, _ = cv2.kmeans(pixels, count, None, (cv2.TERM_CRITERIA_MAX_ITER, 10, 0.0), 1,
+                              cv2.KMEANS_PP_CENTERS)
+    labels = labels.ravel()
+    weights, means, covariances = np.zeros(_COMPONENTS), np.zeros((_COMPONENTS, 3)), np.zeros((_COMPONENTS, 3, 3))
+    data = pixels.astype(np.float64)
+    for k in range(count):
+        members = data[labels == k]
+        if len(members) == 0:
+            continue
+        weights[k] = len(members) / len(data)
+        means[k] = members.mean(axis=0)
+        centred = members - means[k]
+        covariances[k] = centred.T @ centred / len(members)
+        if np.linalg.det(covariances[k]) <= np.finfo(float).eps:
+            covariances[k] += 0.01 * np.eye(3)  # as GrabCut does for a flat component
+    return np.concatenate([weights, means.ravel(), covariances.ravel()])[None, :]
+
+
 class ColourModel:
     """A colour histogram ratio (subject vs background) and GrabCut's subject GMM, from key frames.
 

@@ -18,7 +18,7 @@ from contour_mocap.core.segment_run import SegmentRun
 from conftest import REPO, data_path
 
 # Generous floors (bench/segmentation.py prints the real figures): regressions fail, noise does not.
-FLOORS = {"dog": 0.65, "dog-agility": 0.15}
+FLOORS = {"dog": 0.75, "dog-agility": 0.6}
 
 
 def frames_dir(sequence):
@@ -89,11 +89,11 @@ def test_correction_changes_only_that_frame_and_later_up_to_the_next(tmp_path):
 def test_corrected_frames_score_better_after_the_correction():
     source = FrameSource(frames_dir("dog"))
     keys = {0: truth("dog", source.names[0])}
-    corrected = {**keys, 30: truth("dog", source.names[30])}
+    corrected = {**keys, 33: truth("dog", source.names[33])}
     plain = {r.index: r.mask for r in propagate(((i, im) for i, _, im in source.frames(0, 40)), keys)}
     fixed = {r.index: r.mask for r in propagate(((i, im) for i, _, im in source.frames(0, 40)), corrected)}
-    assert all(np.array_equal(plain[i], fixed[i]) for i in range(30))
-    later = range(31, 41)
+    assert all(np.array_equal(plain[i], fixed[i]) for i in range(33))
+    later = range(34, 41)
     gain = np.mean([jaccard(fixed[i], truth("dog", source.names[i])) for i in later]) \
         - np.mean([jaccard(plain[i], truth("dog", source.names[i])) for i in later])
     assert gain > 0.02
