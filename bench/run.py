@@ -37,6 +37,7 @@ def add_arguments(parser):
                         help="folder holding davis2016_480p/ and badja_joint_annotations/")
     parser.add_argument("--frames", type=int, help="frames to render / track (default: the whole dataset)")
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="where built datasets are kept")
+    parser.add_argument("--solver", help="tracker to run, one of bench.pipeline.SOLVERS (default: the pipeline's own)")
 
 
 def default_reference(dataset):
@@ -124,10 +125,10 @@ def run(args):
     reference = args.reference or default_reference(dataset)
     pipeline = load_pipeline()
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
-               "data_root": str(args.data_root)}
+               "data_root": str(args.data_root), "solver": args.solver}
     result = pipeline.run(dataset.root, reference, options)
     finished = time.perf_counter()
-    report = {"dataset": dataset.name, "reference": reference, "frames": len(result["frames"]),
+    report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "frames": len(result["frames"]),
               **score(dataset, result, reference),
               "total_seconds": finished - built, "dataset_seconds": built - started,
               "peak_rss_mb": peak_rss_mb()}
