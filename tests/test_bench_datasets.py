@@ -8,6 +8,8 @@ import pytest
 from contour_mocap.bench.datasets import badja, davis, demo, gltf
 from contour_mocap.bench.datasets.contract import Dataset
 from contour_mocap.bench.datasets.joint_targets import joint_targets
+from contour_mocap.bench.run import score
+from contour_mocap.core import metrics
 
 from conftest import DATA, data_path
 
@@ -81,6 +83,11 @@ def test_gltf_fox_render_masks_and_projected_joints(blender, tmp_path):
     # joint targets for the same rig are its own bones
     targets = joint_targets(dataset, str(glb))
     assert targets["b_Head_05:head"] == ("b_Head_05", "head")
+    # scored against itself, the ground truth has no angle error; a 10-degree bias has 10
+    result = ground_truth_result(dataset, list(range(6)))
+    assert score(dataset, result, str(glb))["tracking"]["angle_error_deg"] == pytest.approx(0.0, abs=1e-9)
+    result["angles"] = {bone: a + np.radians(10.0) for bone, a in result["angles"].items()}
+    assert score(dataset, result, str(glb))["tracking"]["angle_error_deg"] == pytest.approx(10.0)
 
 
 def test_demo_dog_walks_then_sits_on_its_masks(blender, tmp_path):
@@ -96,3 +103,36 @@ def test_demo_dog_walks_then_sits_on_its_masks(blender, tmp_path):
     assert centre[-1, 1] < centre[0, 1] - 0.05      # and ends lower, seated
     names, angles = dataset.angles()
     assert "lfemur" in names and np.isfinite(angles[:, names.index("lfemur")]).all()
+
+
+def ground_truth_result(dataset, frames, shift=0.0):
+    """What a perfect pipeline would return (joints moved right by `shift` x the PCK unit)."""
+    pixels, _ = dataset.joints_2d()
+    masks = [dataset.read_mask(i) for i in frames]
+    scales = np.array([metrics.pck_scale(m) for m in masks])
+    joints = {name: pixels[frames, j] + np.outer(shift * scales, [1.0, 0.0])
+              for j, name in enumerate(dataset.joint_names)}
+    result = {"frames": frames, "segmentation_masks": masks, "model_masks": masks, "joints_2d": joints,
+              "timings": {"segmentation_seconds": 2.0, "tracking_seconds": 1.0}}
+    angles = dataset.angles()
+    if angles is not None:
+        result["angles"] = {bone: angles[1][frames, b] for b, bone in enumerate(angles[0])}
+    return result
+
+
+def test_scores_of_the_ground_truth_and_of_shifted_joints(tmp_path):
+    dataset = Dataset.open(davis.build("dog-agility", tmp_path / "agility", DATA))
+    frames = list(range(len(dataset)))
+    perfect = score(dataset, ground_truth_result(dataset, frames), "default_dog")
+    assert perfect["segmentation"]["iou_mean"] == 1.0 and perfect["tracking"]["silhouette_iou_mean"] == 1.0
+    assert perfect["tracking"]["pck_0.1"] == 1.0 and perfect["tracking"]["pck_0.2"] == 1.0
+    assert perfect["segmentation"]["fps"] == len(frames) / 2.0
+    assert perfect["tracking"]["fps"] == (len(frames) - 1) / 1.0       # the frames after the initial one
+    assert perfect["tracking"]["angle_error_deg"] is None               # DAVIS has no angles
+    # 15 % of the PCK unit away: outside 0.1, inside 0.2
+    shifted = score(dataset, ground_truth_result(dataset, frames, shift=0.15), "default_dog")
+    assert shifted["tracking"]["pck_0.1"] == 0.0 and shifted["tracking"]["pck_0.2"] == 1.0
+    # the initial frame (0, annotated) is not scored: 4 later annotated frames remain
+    counted = shifted["tracking"]["pck_joints"]
+    _, visible = dataset.joints_2d()
+    assert counted == int(visible[1:].sum())
