@@ -32,6 +32,7 @@ class SegmentSettings:
     outer_radius: float = 32.0      # sure background: beyond the moved mask dilated by this much
     motion_gain: float = 1.0        # ... plus this times the subject's speed (px/frame): fast
     max_outer_radius: float = 96.0  # motion makes the flow, so the moved mask, less certain
+    crop_margin: float = 24.0       # sure background kept around the band (the background's colours)
     keep: str = "overlapping"       # "overlapping": pieces mostly inside the moved mask; "largest"
     anchor_radius: float = 4.0      # pieces of the cut mostly within this of the moved mask stay
     fill_holes: bool = True
@@ -103,7 +104,7 @@ def cut(image, prior, colour, settings, speed=0.0):
     outer = cv2.dilate(prior8, _disc(settings.work(radius))) > 0
     rows = np.flatnonzero(outer.any(axis=1))
     cols = np.flatnonzero(outer.any(axis=0))
-    margin = 8
+    margin = settings.work(settings.crop_margin)
     y0, y1 = max(rows[0] - margin, 0), min(rows[-1] + margin + 1, height)
     x0, x1 = max(cols[0] - margin, 0), min(cols[-1] + margin + 1, width)
     crop = np.ascontiguousarray(image[y0:y1, x0:x1])
