@@ -123,6 +123,8 @@ def run(args):
     dataset = datasets.build(args.dataset, args.cache, args.data_root, args.frames)
     built = time.perf_counter()
     reference = args.reference or default_reference(dataset)
+    if reference != "default_dog":
+        reference = str(datasets.resolve_rig(reference, args.data_root).resolve())
     pipeline = load_pipeline()
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
                "data_root": str(args.data_root), "solver": args.solver}

@@ -1,11 +1,12 @@
 """Benchmark datasets, each a folder following bench/datasets/contract.py. `build` makes the
 one a name asks for (cached: a folder that already holds dataset.json is reused)."""
 
+import shutil
 from pathlib import Path
 
 from contour_mocap.core.errors import InputError
 
-from .contract import META, Dataset
+from .contract import META, VERSION, Dataset
 
 
 def folder_name(name):
@@ -18,7 +19,8 @@ def build(name, cache, data_root, frames=None, size=(854, 480)):
 
     Names: `davis:<sequence>`, `gltf:<file.glb>:<action>` (a path, or a file under data_root),
     `demo`. `frames` and `size` apply to rendered datasets (DAVIS is cut by the caller); a
-    cached folder is reused only if it was made with the same ones."""
+    cached folder is reused only if it was made with the same ones by builders of this
+    `contract.VERSION`; an older one is deleted and rebuilt."""
     kind, _, rest = name.partition(":")
     suffix = ""
     if kind != "davis":
@@ -26,7 +28,10 @@ def build(name, cache, data_root, frames=None, size=(854, 480)):
         suffix += "" if tuple(size) == (854, 480) else f"@{size[0]}x{size[1]}"
     out = Path(cache) / (folder_name(name) + suffix)
     if (out / META).is_file():
-        return Dataset.open(out)
+        cached = Dataset.open(out)
+        if cached.meta.get("version") == VERSION:
+            return cached
+        shutil.rmtree(out)
     if kind == "davis" and rest:
         from . import davis
         davis.build(rest, out, data_root)

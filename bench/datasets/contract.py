@@ -17,6 +17,7 @@ from contour_mocap.core.errors import InputError
 from contour_mocap.core.subject_frame import SubjectFrame
 
 META = "dataset.json"
+VERSION = 2   # of the builders' output: a cached dataset of another version is rebuilt
 
 
 def intrinsics_to_json(intrinsics):
@@ -39,11 +40,10 @@ def matrix_to_json(matrix):
     return [[float(v) for v in row] for row in np.asarray(matrix, dtype=float)]
 
 
-def points_to_json(points, present=None):
-    """(J, 2|3) array -> list of [x, y(, z)] or None where `present` is False or a value is NaN."""
+def points_to_json(points):
+    """(J, 2|3) array -> list of [x, y(, z)], None where a value is NaN."""
     p = np.asarray(points, dtype=float)
-    ok = np.all(np.isfinite(p), axis=-1) if present is None else np.asarray(present, bool)
-    return [[float(v) for v in row] if keep else None for row, keep in zip(p, ok)]
+    return [[float(v) for v in row] if np.all(np.isfinite(row)) else None for row in p]
 
 
 def points_from_json(rows, dims):
@@ -60,7 +60,7 @@ def write_meta(folder, meta):
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     tmp = folder / (META + ".tmp")
-    tmp.write_text(json.dumps(meta, indent=1) + "\n")
+    tmp.write_text(json.dumps({**meta, "version": VERSION}, indent=1) + "\n")
     tmp.replace(folder / META)  # last, so a folder with dataset.json is complete
 
 

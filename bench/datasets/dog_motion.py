@@ -23,14 +23,17 @@ PHASES = {"lhind": 0.0, "lfore": 0.25, "rhind": 0.5, "rfore": 0.75}
 SWING = {"fore": np.radians(22.0), "hind": np.radians(20.0)}
 FLEX = {"fore": np.radians(-45.0), "hind": np.radians(-35.0)}
 
-SIT_PITCH = np.radians(40.0)
-SIT_DROP = 0.38             # metres the root comes down (rump just above the ground)
+SIT_PITCH = np.radians(35.0)
+SIT_DROP = 0.28             # metres the root comes down (rump just above the ground)
 SIT_POSE = {                # in-plane offsets of the sitting pose (radians)
+    # hind legs: thigh forward along the ground, shin back to the hock, foot forward, toes flat
     "lfemur": np.radians(12.0), "rfemur": np.radians(12.0),
-    "ltibia": np.radians(-88.0), "rtibia": np.radians(-88.0),
-    "lhindpaw": np.radians(85.0), "rhindpaw": np.radians(85.0),
+    "ltibia": np.radians(-90.0), "rtibia": np.radians(-90.0),
+    "lhindpaw": np.radians(90.0), "rhindpaw": np.radians(90.0),
+    "lhindtoes": np.radians(-30.0), "rhindtoes": np.radians(-30.0),
+    # fore legs turned back against the pitch, so they stay upright
     "lscapula": np.radians(-30.0), "rscapula": np.radians(-30.0),
-    "lhumerus": np.radians(-10.0), "rhumerus": np.radians(-10.0),
+    "lhumerus": np.radians(-5.0), "rhumerus": np.radians(-5.0),
     "lowerneck": np.radians(-12.0), "head": np.radians(-15.0),
     "tail1": np.radians(-60.0), "tail2": np.radians(-10.0),
 }

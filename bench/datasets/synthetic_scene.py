@@ -31,21 +31,32 @@ MIN_PLANE_SHARE = 0.5      # a bone's in-plane angle is undefined below this pro
 
 # --- ground -------------------------------------------------------------------------------------
 
+def periodic_noise(rng, cells, size):
+    """(size, size) smooth noise in 0..1 that wraps around at the edges (tiles without seams)."""
+    small = rng.random((cells, cells)).astype(np.float32)
+    pad = 2
+    wrapped = np.pad(small, pad, mode="wrap")
+    step = size / cells
+    big = cv2.resize(wrapped, (int(round((cells + 2 * pad) * step)),) * 2, interpolation=cv2.INTER_CUBIC)
+    start = int(round(pad * step))
+    return big[start:start + size, start:start + size]
+
+
 def ground_texture(size=1024, seed=0):
-    """(size, size, 3) uint8: earthy multi-scale noise with scattered stones, so the camera
-    solver finds corners everywhere and the animal stands out from it."""
+    """(size, size, 3) uint8 tileable texture: earthy multi-scale noise with scattered stones,
+    so the camera solver finds corners everywhere and the animal stands out from it."""
     rng = np.random.default_rng(seed)
-    field = np.zeros((size, size), np.float32)
-    for cells, weight in ((8, 0.5), (32, 0.3), (128, 0.2)):
-        small = rng.random((cells, cells)).astype(np.float32)
-        field += weight * cv2.resize(small, (size, size), interpolation=cv2.INTER_CUBIC)
+    field = sum(weight * periodic_noise(rng, cells, size) for cells, weight in ((8, 0.5), (32, 0.3), (128, 0.2)))
     base = np.array([70, 110, 140], np.float32)  # BGR of dry soil
     image = base * (0.6 + 0.8 * field[..., None])
     for _ in range(size // 2):
-        centre = tuple(int(v) for v in rng.integers(0, size, 2))
+        centre = rng.integers(0, size, 2)
         radius = int(rng.integers(2, max(3, size // 90)))
-        shade = float(rng.uniform(0.3, 1.6))
-        cv2.circle(image, centre, radius, tuple(float(c) * shade for c in base), -1)
+        factor = float(rng.uniform(0.3, 1.6))
+        shade = tuple(float(c) * factor for c in base)
+        for dx in (-size, 0, size):          # drawn on every side, so stones cross the seams
+            for dy in (-size, 0, size):
+                cv2.circle(image, (int(centre[0] + dx), int(centre[1] + dy)), radius, shade, -1)
     return np.clip(image, 0, 255).astype(np.uint8)
 
 
@@ -163,27 +174,46 @@ def weighted_bones(meshes):
     return names
 
 
-def posed_joints(armature, joints):
-    """(J, 3) world positions of the current pose's bone heads/tails."""
+def posed_bone_ends(armature, bones):
+    """(B, 3) world heads and (B, 3) world tails of the bones in the current pose."""
     world = np.array(armature.matrix_world)
-    out = []
-    for _, bone, end in joints:
-        p = armature.pose.bones[bone]
-        point = np.array(p.head if end == "head" else p.tail)
-        out.append(world[:3, :3] @ point + world[:3, 3])
-    return np.array(out)
+    heads = np.array([armature.pose.bones[b].head for b in bones], float) @ world[:3, :3].T + world[:3, 3]
+    tails = np.array([armature.pose.bones[b].tail for b in bones], float) @ world[:3, :3].T + world[:3, 3]
+    return heads, tails
 
 
-def posed_angles(armature, bones, frame):
-    """(B,) in-plane angle (radians, about the subject frame's z, from its x) of each bone's
-    head-to-tail direction in the current pose (core.metrics.in_plane_angles); NaN where the
-    bone points mostly along the plane normal (projection under MIN_PLANE_SHARE of its length)."""
-    world = np.array(armature.matrix_world)
-    heads = np.array([world[:3, :3] @ np.array(armature.pose.bones[b].head) + world[:3, 3] for b in bones])
-    tails = np.array([world[:3, :3] @ np.array(armature.pose.bones[b].tail) + world[:3, 3] for b in bones])
+def bone_angles(heads, tails, frame):
+    """(F, B) in-plane angle (radians, about the subject frame's z, from its x) of each bone's
+    head-to-tail direction (core.metrics.in_plane_angles); NaN where the bone points mostly
+    along the plane normal (projection under MIN_PLANE_SHARE of its length)."""
     angles, projected = in_plane_angles(heads, tails, frame.matrix)
-    lengths = np.linalg.norm(tails - heads, axis=1)
+    lengths = np.linalg.norm(tails - heads, axis=-1)
     return np.where(projected >= MIN_PLANE_SHARE * lengths, angles, np.nan)
+
+
+def ground_truth(armature, bones, joints, set_pose, count):
+    """Per frame world heads and tails (F, B, 3) of `bones` and joints (F, J, 3)."""
+    index = {b: i for i, b in enumerate(bones)}
+    heads, tails = [], []
+    for i in range(count):
+        set_pose(i)
+        h, t = posed_bone_ends(armature, bones)
+        heads.append(h)
+        tails.append(t)
+    heads, tails = np.array(heads), np.array(tails)
+    picks = [(heads if end == "head" else tails)[:, index[bone]] for _, bone, end in joints]
+    return heads, tails, np.stack(picks, axis=1)
+
+
+def joint_pixels(cameras, world_joints, width, height):
+    """(F, J, 2) projections and (F, J) visibility (in front of the camera, inside the image)."""
+    pixels, visible = [], []
+    for cam, points in zip(cameras, world_joints):
+        xy = cam.project(points)
+        inside = (cam.depth(points) > 0) & (xy[:, 0] >= 0) & (xy[:, 0] < width) & (xy[:, 1] >= 0) & (xy[:, 1] < height)
+        pixels.append(xy)
+        visible.append(inside)
+    return np.array(pixels), np.array(visible)
 
 
 def subject_frame_of(joints_world, forward_hint, up=(0.0, 0.0, 1.0)):
@@ -258,16 +288,9 @@ def film(scene, armature, subjects, set_pose, count, out_dir, *, forward_hint, l
     joints = joint_list(armature, deforming, leaf_tails)
     bones = [b.name for b in armature.data.bones if b.name in deforming]
 
-    world_joints = []
-    for i in range(count):
-        set_pose(i)
-        world_joints.append(posed_joints(armature, joints))
-    world_joints = np.array(world_joints)
+    heads, tails, world_joints = ground_truth(armature, bones, joints, set_pose, count)
     frame = subject_frame_of(world_joints[0], forward_hint)
-    angles = []
-    for i in range(count):
-        set_pose(i)
-        angles.append(posed_angles(armature, bones, frame))
+    angles = bone_angles(heads, tails, frame)
     local = frame.to_local(world_joints.reshape(-1, 3)).reshape(world_joints.shape)
     length = float(np.ptp(local[0, :, 0]))
     rise = float(np.ptp(local[:, :, 1]))
@@ -291,13 +314,7 @@ def film(scene, armature, subjects, set_pose, count, out_dir, *, forward_hint, l
 
     intrinsics = blender_intrinsics(scene, camera)
     cameras = [FrameCamera(intrinsics, np.array(camera_matrix(m))) for m in matrices]
-    pixels, visible = [], []
-    for i, cam in enumerate(cameras):
-        xy = cam.project(world_joints[i])
-        inside = (cam.depth(world_joints[i]) > 0) & (xy[:, 0] >= 0) & (xy[:, 0] < width) \
-            & (xy[:, 1] >= 0) & (xy[:, 1] < height)
-        pixels.append(points_to_json(xy))
-        visible.append([bool(v) for v in inside])
+    pixels, visible = joint_pixels(cameras, world_joints, width, height)
     return {
         "name": name, "width": width, "height": height, "fps": fps, "frames": stems,
         "images": [f"frames/{s}.png" for s in stems], "masks": [f"masks/{s}.png" for s in stems],
@@ -306,7 +323,7 @@ def film(scene, armature, subjects, set_pose, count, out_dir, *, forward_hint, l
         "subject_frame": matrix_to_json(frame.matrix),
         "reference": reference,
         "joints": {"names": [j[0] for j in joints], "bones": [[j[1], j[2]] for j in joints],
-                   "pixels": pixels, "visible": visible},
+                   "pixels": [points_to_json(p) for p in pixels], "visible": visible.tolist()},
         "joints_3d": [points_to_json(p) for p in world_joints],
         "angles": {"names": bones, "values": [[None if math.isnan(a) else float(a) for a in row] for row in angles]},
         "initial_frame": 0,
