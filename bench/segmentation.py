@@ -1,10 +1,13 @@
 """Segmentation benchmark on DAVIS 2016 (dog, dog-agility): J per sequence and per frame, speed, memory.
 
 Protocol (issue 3): key frame 0 from the ground truth, propagate with no other help, score every
-later frame with IoU (DAVIS "J"). Then the same with one correction every 20 frames, simulated
-by handing the ground-truth mask of frames 20, 40, ... as key frames (scored over the frames
-that were not corrected). Speed: the whole loop (JPEG decode + segmentation) at 854x480, with
-OpenCV on one thread and on all threads.
+later frame with IoU (DAVIS "J"). Then with one correction every 20 frames, simulated two ways
+and scored over the frames that were not corrected: (a) the ground-truth mask of frames 20,
+40, ... handed in as key frames; (b) as an artist would: on frames 20, 40, ... the propagated
+mask is corrected with keep/remove strokes (dabs of 4 px radius on the interior of each missed
+or wrongly included region larger than 50 px, at most 3 per region, placed from the ground
+truth) and re-propagated from there. Speed: the whole loop (JPEG decode + segmentation) at
+854x480, OpenCV on one thread and on all threads, wall clock and process CPU time.
 
     .venv/bin/python -m bench.segmentation [--json out.json] [--sequences dog dog-agility]
 """
@@ -21,6 +24,7 @@ import numpy as np
 
 from contour_mocap.core.frames import FrameSource
 from contour_mocap.core.segment import SegmentSettings, propagate
+from contour_mocap.core.segment_init import correct_mask
 
 DAVIS = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "davis2016_480p"
 
@@ -53,15 +57,55 @@ def run(sequence, correction_every=0, settings=SegmentSettings()):
     return per_frame, seconds, len(source), flagged
 
 
+def strokes_from_truth(mask, truth, min_area=50, per_region=3, radius=4):
+    """Keep and remove dabs an artist would put on the regions the mask gets wrong."""
+    dabs = []
+    for wrong in (truth & ~mask, mask & ~truth):
+        canvas = np.zeros(mask.shape, np.uint8)
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(wrong.astype(np.uint8), connectivity=8)
+        for region in range(1, count):
+            if stats[region, cv2.CC_STAT_AREA] < min_area:
+                continue
+            inside = cv2.distanceTransform((labels == region).astype(np.uint8), cv2.DIST_L2, 3)
+            for _ in range(per_region):
+                y, x = np.unravel_index(np.argmax(inside), inside.shape)
+                if inside[y, x] < radius:
+                    break
+                cv2.circle(canvas, (int(x), int(y)), radius, 1, -1)
+                cv2.circle(inside, (int(x), int(y)), 4 * radius, 0, -1)
+        dabs.append(canvas > 0)
+    return dabs
+
+
+def run_with_strokes(sequence, every=20, settings=SegmentSettings()):
+    """Per-frame J of the uncorrected frames with a stroke correction every `every` frames."""
+    source = FrameSource(DAVIS / "JPEGImages" / "480p" / sequence)
+    key, start, per_frame = ground_truth(sequence, source.names[0]), 0, {}
+    while start < len(source):
+        stop = min(start + every, len(source) - 1)
+        frames = ((i, image) for i, _, image in source.frames(start, stop))
+        for result in propagate(frames, {start: key}, settings):
+            if result.index == stop and stop == start + every:
+                truth = ground_truth(sequence, source.names[stop])
+                keep, remove = strokes_from_truth(result.mask, truth)
+                key = correct_mask(source.read(stop), result.mask, keep, remove)
+            elif not result.key:
+                per_frame[result.index] = jaccard(result.mask, ground_truth(sequence, source.names[result.index]))
+        if stop != start + every:
+            break
+        start = stop
+    return per_frame
+
+
 def speed(sequence, threads, settings):
     """Frames per second of decode + segmentation (ground-truth reads excluded)."""
     cv2.setNumThreads(threads)
     source = FrameSource(DAVIS / "JPEGImages" / "480p" / sequence)
     keys = {0: ground_truth(sequence, source.names[0])}
     frames = ((i, image) for i, _, image in source.frames())
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     count = sum(1 for _ in propagate(frames, keys, settings))
-    return count / (time.perf_counter() - start)
+    return count / (time.perf_counter() - start), count / (time.process_time() - cpu)
 
 
 def main(argv=None):
@@ -77,24 +121,34 @@ def main(argv=None):
         cv2.setNumThreads(1)
         per_frame, seconds, count, flagged = run(sequence, 0, settings)
         corrected, _, _, flagged_corrected = run(sequence, 20, settings)
+        stroked = run_with_strokes(sequence, 20, settings)
+        one_wall, one_cpu = speed(sequence, 1, settings)
+        all_wall, all_cpu = speed(sequence, all_threads, settings)
         figures = {
             "frames": count,
             "mean_j": float(np.mean(list(per_frame.values()))),
             "mean_j_corrected_every_20": float(np.mean(list(corrected.values()))),
+            "mean_j_strokes_every_20": float(np.mean(list(stroked.values()))),
             "per_frame_j": {str(k): round(v, 4) for k, v in per_frame.items()},
             "per_frame_j_corrected_every_20": {str(k): round(v, 4) for k, v in corrected.items()},
+            "per_frame_j_strokes_every_20": {str(k): round(v, 4) for k, v in stroked.items()},
             "flagged": flagged,
             "flagged_corrected_every_20": flagged_corrected,
-            "fps_one_thread": speed(sequence, 1, settings),
-            "fps_all_threads": speed(sequence, all_threads, settings),
+            "fps_one_thread": one_wall,
+            "fps_one_thread_cpu": one_cpu,
+            "fps_all_threads": all_wall,
+            "fps_all_threads_cpu": all_cpu,
             "threads_all": all_threads,
         }
         report["sequences"][sequence] = figures
-        print(f"{sequence}: mean J {figures['mean_j']:.3f} (corrected every 20: "
-              f"{figures['mean_j_corrected_every_20']:.3f}), {figures['fps_one_thread']:.1f} fps one thread, "
-              f"{figures['fps_all_threads']:.1f} fps {all_threads} threads, flagged {flagged}")
-        print("  per-frame J: " + " ".join(f"{v:.2f}" for v in per_frame.values()))
-        print("  corrected:   " + " ".join(f"{v:.2f}" for v in corrected.values()))
+        print(f"{sequence}: mean J {figures['mean_j']:.3f}; one correction every 20 frames: "
+              f"{figures['mean_j_corrected_every_20']:.3f} (ground-truth mask), "
+              f"{figures['mean_j_strokes_every_20']:.3f} (strokes); flagged {flagged}")
+        print(f"  speed: {one_wall:.1f} fps one thread ({one_cpu:.1f} by CPU time), "
+              f"{all_wall:.1f} fps {all_threads} threads ({all_cpu:.1f} by CPU time)")
+        print("  per-frame J:           " + " ".join(f"{v:.2f}" for v in per_frame.values()))
+        print("  with GT mask every 20: " + " ".join(f"{v:.2f}" for v in corrected.values()))
+        print("  with strokes every 20: " + " ".join(f"{v:.2f}" for v in stroked.values()))
     report["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak memory (RSS of the process): {report['peak_rss_mib']:.0f} MiB")
     if args.json:

@@ -55,14 +55,16 @@ def fit_gmm(pixels, seed=None):
 class ColourModel:
     """A colour histogram ratio (subject vs background) and GrabCut's subject GMM, from key frames.
 
-    Histogram counts accumulate over the key frames learned; the GMM is the latest key frame's,
-    the form cv2.grabCut takes as a frozen model (1x65 float64).
+    Both pool every key frame learned: histogram counts add up, and the GMM (the 1x65 float64
+    form cv2.grabCut takes as a frozen model) is fitted on subject pixels sampled from each key,
+    so a correction adds the colours it shows without dropping those seen before.
     """
 
     def __init__(self):
         self._subject = np.ones(_BINS ** 3)
         self._background = np.ones(_BINS ** 3)
         self.log_ratio_table = np.zeros(_BINS ** 3, np.float32)
+        self._samples = []  # subject pixels sampled from each key frame
         self.subject_gmm = None
 
     def learn(self, image, mask):
@@ -72,12 +74,13 @@ class ColourModel:
         self._background += np.bincount(bins[~mask], minlength=_BINS ** 3)
         ratio = np.log(self._subject / self._subject.sum()) - np.log(self._background / self._background.sum())
         self.log_ratio_table = ratio.astype(np.float32)
-        labels = np.where(mask, cv2.GC_FGD, cv2.GC_BGD).astype(np.uint8)
-        background_gmm = np.zeros((1, 65))
-        subject_gmm = np.zeros((1, 65))
-        cv2.setRNGSeed(RNG_SEED)
-        cv2.grabCut(image, labels, None, background_gmm, subject_gmm, 0, cv2.GC_INIT_WITH_MASK)
-        self.subject_gmm = subject_gmm
+        pixels = image[mask]
+        rng = np.random.default_rng(RNG_SEED + len(self._samples))
+        if len(pixels) > _SAMPLES:
+            pixels = pixels[rng.choice(len(pixels), _SAMPLES, replace=False)]
+        self._samples.append(pixels)
+        pool = np.concatenate(self._samples)
+        self.subject_gmm = fit_gmm(pool, seed=RNG_SEED)
 
     def log_ratio(self, image):
         """Per pixel log p(colour | subject) - log p(colour | background)."""
