@@ -64,7 +64,7 @@ def run_one(dataset, out, frames, solver):
 
 def field(result, dotted):
     value = result
-    for part in dotted.split("."):
+    for part in dotted.split(".", 1):   # "tracking.pck_0.1": section, then key
         if not isinstance(value, dict) or part not in value:
             return None
         value = value[part]

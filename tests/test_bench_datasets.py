@@ -8,6 +8,7 @@ import pytest
 from contour_mocap.bench.datasets import badja, davis, demo, gltf
 from contour_mocap.bench.datasets.contract import Dataset
 from contour_mocap.bench.datasets.joint_targets import joint_targets
+from contour_mocap.bench import run_all
 from contour_mocap.bench.run import score
 from contour_mocap.core import metrics
 
@@ -136,3 +137,20 @@ def test_scores_of_the_ground_truth_and_of_shifted_joints(tmp_path):
     counted = shifted["tracking"]["pck_joints"]
     _, visible = dataset.joints_2d()
     assert counted == int(visible[1:].sum())
+
+
+def test_run_all_rewrites_only_its_results_section(tmp_path):
+    doc = tmp_path / "benchmarks.md"
+    doc.write_text(f"# Benchmarks\nintro\n{run_all.BEGIN}\nold table\n{run_all.END}\nafter\n")
+    results = [{"dataset": "davis:dog", "solver": None, "frames": 60,
+                "segmentation": {"iou_mean": 0.91234, "fps": 20.0},
+                "tracking": {"silhouette_iou_mean": 0.8, "pck_0.1": 0.5, "pck_0.2": 0.75,
+                             "angle_error_deg": None, "fps": 30.5},
+                "total_seconds": 12.25, "peak_rss_mb": 512.0},
+               {"dataset": "demo", "solver": None, "error": "bench: error: no pipeline"}]
+    run_all.write_doc(run_all.results_section(results, [["tools/contour-mocap", "bench", "--dataset", "demo"]]), doc)
+    text = doc.read_text()
+    assert text.startswith("# Benchmarks\nintro\n") and text.endswith("after\n") and "old table" not in text
+    assert "| davis:dog | - | 60 | 0.912 | 20.0 | 0.800 | 0.500 | 0.750 | - | 30.5 | 12.2 | 512.0 |" in text
+    assert "| demo | - | failed: bench: error: no pipeline |" in text
+    assert "nproc" in text and "tools/contour-mocap bench --dataset demo" in text
