@@ -98,17 +98,19 @@ def cut(image, prior, colour, settings, speed=0.0):
 
     `speed` (full-frame px per frame) widens the band where the cut may move the edge."""
     height, width = prior.shape
-    prior8 = prior.astype(np.uint8)
-    inner = cv2.erode(prior8, _disc(settings.work(settings.inner_radius))) > 0
-    radius = min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius)
-    outer = cv2.dilate(prior8, _disc(settings.work(radius))) > 0
-    rows = np.flatnonzero(outer.any(axis=1))
-    cols = np.flatnonzero(outer.any(axis=0))
-    margin = settings.work(settings.crop_margin)
+    radius = settings.work(min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius))
+    rows = np.flatnonzero(prior.any(axis=1))
+    cols = np.flatnonzero(prior.any(axis=0))
+    margin = radius + settings.work(settings.crop_margin)
     y0, y1 = max(rows[0] - margin, 0), min(rows[-1] + margin + 1, height)
     x0, x1 = max(cols[0] - margin, 0), min(cols[-1] + margin + 1, width)
     crop = np.ascontiguousarray(image[y0:y1, x0:x1])
-    prior_c, inner_c, outer_c = prior[y0:y1, x0:x1], inner[y0:y1, x0:x1], outer[y0:y1, x0:x1]
+    prior_c = prior[y0:y1, x0:x1]
+    # Distances to the moved mask's edge give the trimap's rings in two O(n) passes.
+    inside = cv2.distanceTransform(np.pad(prior_c, 1, constant_values=True).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    outside = cv2.distanceTransform((~prior_c).astype(np.uint8), cv2.DIST_L2, 5)
+    inner_c = inside > settings.work(settings.inner_radius)
+    outer_c = outside <= radius
     ratio = colour.log_ratio(crop)
     # With both models frozen GrabCut decides the probable pixels from colour and edges alone;
     # the moved mask speaks through the sure pixels. (Making strong key-frame colours sure too
@@ -237,8 +239,10 @@ class Propagator:
         return cv2.resize(image, self.work_shape[::-1], interpolation=interpolation)
 
     def _full(self, small):
-        full = cv2.resize(small.astype(np.float32), self.frame_shape[::-1], interpolation=cv2.INTER_LINEAR)
-        return full > 0.5
+        levels = small.astype(np.uint8) if small.dtype == bool else np.rint(small * 255).astype(np.uint8)
+        if small.dtype == bool:
+            levels *= 255
+        return cv2.resize(levels, self.frame_shape[::-1], interpolation=cv2.INTER_LINEAR) > 127
 
     def _check_frame(self, index, image):
         if image is None or image.ndim != 3 or image.shape[:2] != self.frame_shape:
