@@ -86,17 +86,19 @@ def test_correction_changes_only_that_frame_and_later_up_to_the_next(tmp_path):
     assert sorted(p.stem for p in (tmp_path / "keys").glob("*.png")) == [names[0], names[12], names[25]]
 
 
-def test_corrected_frames_score_better_after_the_correction():
+def test_a_correction_repairs_the_frames_after_it():
+    """A poor start (the first mask shrunk by 15 px) corrected on frame 10: frames before it are
+    untouched, the frames after it follow the corrected mask."""
     source = FrameSource(frames_dir("dog"))
-    keys = {0: truth("dog", source.names[0])}
-    corrected = {**keys, 33: truth("dog", source.names[33])}
-    plain = {r.index: r.mask for r in propagate(((i, im) for i, _, im in source.frames(0, 40)), keys)}
-    fixed = {r.index: r.mask for r in propagate(((i, im) for i, _, im in source.frames(0, 40)), corrected)}
-    assert all(np.array_equal(plain[i], fixed[i]) for i in range(33))
-    later = range(34, 41)
-    gain = np.mean([jaccard(fixed[i], truth("dog", source.names[i])) for i in later]) \
-        - np.mean([jaccard(plain[i], truth("dog", source.names[i])) for i in later])
-    assert gain > 0.02
+    poor = cv2.erode(truth("dog", source.names[0]).astype(np.uint8), np.ones((31, 31), np.uint8)) > 0
+    plain = {r.index: r.mask for r in propagate(((i, im) for i, _, im in source.frames(0, 15)), {0: poor})}
+    corrected = {0: poor, 10: truth("dog", source.names[10])}
+    fixed = {r.index: r.mask for r in propagate(((i, im) for i, _, im in source.frames(0, 15)), corrected)}
+    assert all(np.array_equal(plain[i], fixed[i]) for i in range(10))
+    later = range(11, 16)
+    before = np.mean([jaccard(plain[i], truth("dog", source.names[i])) for i in later])
+    after = np.mean([jaccard(fixed[i], truth("dog", source.names[i])) for i in later])
+    assert after > before + 0.05 and after > 0.8
 
 
 def test_keep_strokes_correct_an_eroded_mask():
