@@ -108,6 +108,29 @@ def speed(sequence, threads, settings):
     return count / (time.perf_counter() - start), count / (time.process_time() - cpu)
 
 
+def resident_mib():
+    """Current resident memory of this process (Linux /proc), MiB."""
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[1]) * resource.getpagesize() / 2 ** 20
+
+
+def memory_with_length(sequence, repeats=4, settings=SegmentSettings()):
+    """Resident memory after one pass over the clip and after `repeats` passes (a longer clip)."""
+    source = FrameSource(DAVIS / "JPEGImages" / "480p" / sequence)
+
+    def frames():
+        for repeat in range(repeats):
+            for index, _, image in source.frames():
+                yield repeat * len(source) + index, image
+
+    keys = {0: ground_truth(sequence, source.names[0])}
+    after = {}
+    for result in propagate(frames(), keys, settings):
+        if result.index + 1 in (len(source), repeats * len(source)):
+            after[result.index + 1] = resident_mib()
+    return after
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="write the figures to this file")
@@ -149,6 +172,9 @@ def main(argv=None):
         print("  per-frame J:           " + " ".join(f"{v:.2f}" for v in per_frame.values()))
         print("  with GT mask every 20: " + " ".join(f"{v:.2f}" for v in corrected.values()))
         print("  with strokes every 20: " + " ".join(f"{v:.2f}" for v in stroked.values()))
+    memory = memory_with_length(args.sequences[0], settings=settings)
+    report["resident_mib_by_frames"] = memory
+    print("resident memory by frames segmented: " + ", ".join(f"{n}: {m:.0f} MiB" for n, m in memory.items()))
     report["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak memory (RSS of the process): {report['peak_rss_mib']:.0f} MiB")
     if args.json:

@@ -183,13 +183,21 @@ def _command(*args):
 
 def test_command_writes_one_mask_per_frame(tmp_path):
     out = tmp_path / "masks"
-    done = _command("--frames", frames_dir("dog-agility"), "--init-mask",
-                    data_path("davis2016_480p", "Annotations", "480p", "dog-agility", "00000.png"),
+    first = data_path("davis2016_480p", "Annotations", "480p", "dog-agility", "00000.png")
+    tail = tmp_path / "tail.png"
+    rear = cv2.imread(str(first), cv2.IMREAD_GRAYSCALE)
+    rear[:, :560] = 0  # the dog's rear and tail, running left
+    cv2.imwrite(str(tail), rear)
+    done = _command("--frames", frames_dir("dog-agility"), "--init-mask", first, "--exclude-mask", tail,
                     "--out", out, "--start", 0, "--end", 5)
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     assert summary["frames"] == 6 and set(summary) >= {"frames", "seconds", "fps", "flagged"}
-    assert sorted(p.name for p in out.iterdir()) == [f"{i:05d}.png" for i in range(6)]
+    assert sorted(p.name for p in out.glob("*.png")) == [f"{i:05d}.png" for i in range(6)]
+    assert sorted(p.name for p in (out / "translation").glob("*.png")) == [f"{i:05d}.png" for i in range(6)]
+    body = cv2.imread(str(out / "translation" / "00003.png"), cv2.IMREAD_GRAYSCALE) > 0
+    whole = cv2.imread(str(out / "00003.png"), cv2.IMREAD_GRAYSCALE) > 0
+    assert not (body & ~whole).any() and 0.4 * whole.sum() < body.sum() < 0.95 * whole.sum()
     second = cv2.imread(str(out / "00001.png"), cv2.IMREAD_UNCHANGED)
     assert second.dtype == np.uint8 and set(np.unique(second)) <= {0, 255}
     assert jaccard(second > 0, truth("dog-agility", "00001")) > 0.5
