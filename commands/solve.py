@@ -17,6 +17,8 @@ def add_arguments(parser):
     parser.add_argument("--tripod", action="store_true", help="the camera only rotates")
     parser.add_argument("--focal", type=float, help="focal length in mm (known, or the start of the refinement)")
     parser.add_argument("--known-focal", action="store_true", help="do not refine the focal length")
+    parser.add_argument("--keyframes", type=int, nargs=2, metavar=("A", "B"),
+                        help="solve from these two frames (default: Blender chooses)")
     parser.add_argument("--target-error", type=float, default=0.3, help="clean and re-solve down to this (px)")
     parser.add_argument("--setup-scene", action="store_true", help="then run Set Up Capture Scene")
     parser.add_argument("--save", action="store_true", help="save the .blend in place")
@@ -45,6 +47,9 @@ def run(args):
     settings.refine_focal = not args.known_focal
     if args.focal is not None:
         settings.focal_length = args.focal
+    if args.keyframes is not None:
+        settings.auto_keyframes = False
+        settings.keyframe_a, settings.keyframe_b = args.keyframes
     report = lambda level, message: print(f"{level.lower()}: {message}")  # noqa: E731
     if args.tracks is not None:
         count, error = import_tracks(context, scene.active_clip, args.tracks, settings,

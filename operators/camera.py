@@ -13,7 +13,7 @@ from contextlib import contextmanager
 import bpy
 import numpy as np
 from mathutils import Matrix
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty, StringProperty
 
 from ..core.camera import blender_lens_and_shift, clip_from_pixels
 from ..core.errors import ContourMocapError, InputError
@@ -48,7 +48,7 @@ class CONTOUR_MOCAP_PG_camera(bpy.types.PropertyGroup):
     redetect_every: IntProperty(name="Re-detect Every", default=10, min=1,
                                 description="Detect new features every this many frames")
     min_track_length: IntProperty(name="Min Track Length", default=10, min=2,
-                                  description="Shorter tracks are deleted before solving")
+                                  description="Track segments shorter than this are deleted before solving")
     subject_plane: PointerProperty(name="Subject Plane", type=bpy.types.Object,
                                    description="Empty whose x-z plane is the ground and x-y plane the motion plane")
 
@@ -164,21 +164,21 @@ def _usable_tracks(clip, min_length):
 
 
 def detect_and_track(context, clip, settings, space):
-    """Detect features every few frames and track each new batch forward and backward."""
+    """Detect features every few frames and track each new batch forward and backward.
+    Tracks already on the clip are kept; new features on top of them are dropped."""
     scene = context.scene
     tracking = clip.tracking
     ts = tracking.settings
     ts.default_correlation_min = settings.correlation_min
     ts.default_motion_model = 'Perspective'
     first, last = _clip_frames(clip)
-    width, height = clip.size
     for frame in range(first, last + 1, settings.redetect_every):
         _goto(scene, space, frame)
         before = set(t.name for t in tracking.tracks)
         _run(bpy.ops.clip.detect_features, placement='FRAME', margin=16,
              threshold=settings.detect_threshold, min_distance=settings.feature_spacing)
         new = [t for t in tracking.tracks if t.name not in before]
-        _drop_near_existing(clip, new, before, frame, 0.5 * settings.feature_spacing / max(width, height))
+        _drop_near_existing(clip, new, before, frame, 0.5 * settings.feature_spacing)
         new = [t for t in tracking.tracks if t.name not in before]
         if not new:
             continue
@@ -190,12 +190,13 @@ def detect_and_track(context, clip, settings, space):
 
 
 def _drop_near_existing(clip, new, existing_names, frame, radius):
-    """Deselect-and-delete new features that sit on a track already followed at this frame."""
+    """Delete new features within `radius` pixels of a track already followed on this frame."""
+    size = np.array(clip.size, dtype=float)
     old = [t.markers.find_frame(frame) for t in clip.tracking.tracks if t.name in existing_names]
-    old = np.array([m.co for m in old if m is not None and not m.mute]).reshape(-1, 2)
+    old = np.array([m.co for m in old if m is not None and not m.mute]).reshape(-1, 2) * size
     if not len(old):
         return
-    doomed = [t for t in new if np.min(np.linalg.norm(old - np.array(t.markers[0].co), axis=1)) < radius]
+    doomed = [t for t in new if np.min(np.linalg.norm(old - np.array(t.markers[0].co) * size, axis=1)) < radius]
     if doomed:
         for track in clip.tracking.tracks:
             track.select = track in doomed
@@ -221,7 +222,12 @@ def _configure_solver(clip, settings):
 
 
 def _solve_once(clip):
+    # Blender writes the principal point back after a solve even when it was not refined, and
+    # with non-square pixels it comes back moved (rounding of the aspect-scaled image height);
+    # the reconstruction was made with the old one, so keep that.
+    principal = tuple(clip.tracking.camera.principal_point)
     _run(bpy.ops.clip.solve_camera)
+    clip.tracking.camera.principal_point = principal
     recon = clip.tracking.reconstruction
     if not recon.is_valid:
         raise InputError("the camera solve failed: no frame could be reconstructed")
@@ -322,8 +328,8 @@ def _show_clip(scene, camera, clip):
     bg.use_camera_clip = False
     scene.render.resolution_x, scene.render.resolution_y = clip.size
     scene.render.resolution_percentage = 100
-    scene.render.pixel_aspect_x = clip.tracking.camera.pixel_aspect
-    scene.render.pixel_aspect_y = 1.0
+    aspect = clip.tracking.camera.pixel_aspect  # render aspects are >= 1: only their ratio counts
+    scene.render.pixel_aspect_x, scene.render.pixel_aspect_y = max(aspect, 1.0), max(1.0 / aspect, 1.0)
     scene.frame_start, scene.frame_end = _clip_frames(clip)
     scene.active_clip = clip
 

@@ -5,7 +5,7 @@ lens shift, non-square pixels and every sensor fit."""
 import numpy as np
 import pytest
 
-from test_camera_solve import FRAMES, HEIGHT, WIDTH, ground_truth_tracks
+from test_camera_solve import FRAMES, HEIGHT, WIDTH, fixed_keyframes, ground_truth_tracks
 
 from contour_mocap.core.tracks import write_tracks_csv
 
@@ -114,6 +114,7 @@ def solved_blank_clip(blender, tmp_path):
     clip = bpy.data.movieclips.load(str(tmp_path / "blank_0001.png"))
     bpy.context.scene.active_clip = clip
     write_tracks_csv(tmp_path / "tracks.csv", ground_truth_tracks())
+    fixed_keyframes(bpy)
     assert bpy.ops.contour_mocap.import_tracks(filepath=str(tmp_path / "tracks.csv")) == {'FINISHED'}
     assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
     return bpy

@@ -137,6 +137,13 @@ def _load_clip(bpy, path):
     return clip
 
 
+def fixed_keyframes(bpy, a=1, b=25):
+    """Solve from chosen keyframes: Blender's automatic choice costs ~9 s per solve here, so
+    only the tests of the default path pay for it."""
+    settings = bpy.context.scene.contour_mocap_camera
+    settings.auto_keyframes, settings.keyframe_a, settings.keyframe_b = False, a, b
+
+
 def solved_centres(bpy):
     """Camera centres of the scene camera on every frame, through the P_f bridge."""
     from contour_mocap.operators.camera_bridge import cameras_for_frames
@@ -221,6 +228,7 @@ def test_ground_from_three_tracks_puts_the_ground_in_the_x_z_plane(footage, blen
     _load_clip(bpy, footage)
     path = tmp_path / "tracks.csv"
     write_tracks_csv(path, ground_truth_tracks())
+    fixed_keyframes(bpy)
     assert bpy.ops.contour_mocap.import_tracks(filepath=str(path)) == {'FINISHED'}
     assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
     clip = bpy.context.scene.active_clip
@@ -278,11 +286,16 @@ def test_setup_without_a_solve_is_reported_and_changes_nothing(footage, blender)
     assert _scene_state(bpy) == before
 
 
-def test_a_failed_solve_keeps_the_previous_solve(footage, blender, tmp_path):
+@pytest.mark.parametrize("auto_keyframes,message", [
+    (False, "Failed to solve the motion"),  # Blender's solver gives up
+    (True, "does not track well enough to solve"),  # it solves badly, cleaning leaves too few tracks
+])
+def test_a_failed_solve_keeps_the_previous_solve(footage, blender, tmp_path, auto_keyframes, message):
     bpy = blender
     _load_clip(bpy, footage)
     good = tmp_path / "good.csv"
     write_tracks_csv(good, ground_truth_tracks())
+    fixed_keyframes(bpy)
     assert bpy.ops.contour_mocap.import_tracks(filepath=str(good)) == {'FINISHED'}
     error_before = bpy.context.scene.active_clip.tracking.reconstruction.average_error
     # Tracks that belong to no rigid scene: every marker jumps at random.
@@ -291,8 +304,9 @@ def test_a_failed_solve_keeps_the_previous_solve(footage, blender, tmp_path):
     noise = [Track(f"noise_{i}", frames, rng.uniform((0, 0), (WIDTH, HEIGHT), (FRAMES, 2))) for i in range(12)]
     bad = tmp_path / "noise.csv"
     write_tracks_csv(bad, noise)
+    bpy.context.scene.contour_mocap_camera.auto_keyframes = auto_keyframes
     before = _scene_state(bpy)
-    with pytest.raises(RuntimeError, match="does not track well enough to solve"):
+    with pytest.raises(RuntimeError, match=message):
         bpy.ops.contour_mocap.import_tracks(filepath=str(bad))
     assert _scene_state(bpy) == before
     assert bpy.context.scene.active_clip.tracking.reconstruction.average_error == error_before
@@ -306,7 +320,7 @@ def test_solve_command_imports_tracks_sets_up_and_saves(footage, blender, tmp_pa
     write_tracks_json(tracks, ground_truth_tracks())
     launcher = REPO / "tools" / "contour-mocap"
     result = subprocess.run([str(launcher), "solve", "--blend", str(blend), "--tracks", str(tracks),
-                             "--setup-scene", "--output", str(out)], capture_output=True, text=True, timeout=300)
+                             "--keyframes", "1", "25", "--setup-scene", "--output", str(out)], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
     error = float(next(line for line in result.stdout.splitlines() if line.startswith("solve error:")).split()[2])
     assert error < 0.3
@@ -344,10 +358,14 @@ def distorted_tracks(intrinsics):
     return tracks
 
 
-@pytest.mark.parametrize("model,pixel_aspect", [(m, 1.0) for m in LENSES] + [("BROWN", 1.3), ("NUKE", 0.75)])
+# Pixel aspects for which the frame height over the aspect is a whole number of pixels: Blender
+# hands markers to the solver scaled to int(height / aspect) rows, which otherwise stretches the
+# solve by the rounding (0.3 % for 360 rows at 1.3, see docs/camera.md).
+@pytest.mark.parametrize("model,pixel_aspect", [(m, 1.0) for m in LENSES] + [("BROWN", 1.5), ("NUKE", 0.75)])
 def test_solver_agrees_with_core_distortion(footage, blender, tmp_path, model, pixel_aspect):
-    """Tracks distorted by core's lens model, solved by Blender with that lens known, fit to ~0 px:
-    core and Blender's tracker apply the same model (in marker space, pixel aspect included)."""
+    """Tracks distorted by core's lens model, solved by Blender with that lens known, fit to ~0 px,
+    and the set-up scene's P_f with the clip's lens lands on every marker: core and Blender's
+    tracker apply the same model (in marker space, pixel aspect included)."""
     from contour_mocap.operators.camera_bridge import clip_intrinsics
     bpy = blender
     clip = _load_clip(bpy, footage)
@@ -366,12 +384,14 @@ def test_solver_agrees_with_core_distortion(footage, blender, tmp_path, model, p
 
     settings = bpy.context.scene.contour_mocap_camera
     settings.focal_length, settings.sensor_width, settings.refine_focal = LENS, SENSOR, False
+    fixed_keyframes(bpy)
     assert bpy.ops.contour_mocap.import_tracks(filepath=str(path), target_error=0.02) == {'FINISHED'}
     clip = bpy.context.scene.active_clip
     # Measured ~0.007 px; a tangential sign or pixel-aspect slip in core gives 0.08-0.15 px.
     assert clip.tracking.reconstruction.average_error < 0.02
     assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
     assert path_error(solved_centres(bpy)) < 0.001
+    assert marker_reprojection(bpy)[0] < 0.02  # P_f plus the clip's lens land on the markers
 
 
 def _angle_deg(r):
