@@ -5,10 +5,12 @@ Positions are pixels with the origin at the top-left corner of the image, x righ
 Parsers raise ParseError naming the file and line of the first problem.
 """
 
+import bisect
 import csv
 import io
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,7 +70,7 @@ def parse_tracks_csv(text, path="<csv>"):
 
 
 def parse_tracks_json(text, path="<json>"):
-    root = _Located.parse(text, path)
+    root = _parse_located(text, path)
     if not isinstance(root.value, dict):
         raise ParseError(path, root.line, root.column, "a JSON object", type(root.value).__name__)
     fmt = root.value.get("format")
@@ -177,12 +179,7 @@ def _csv_field(name):
 
 
 class _Located:
-    """A JSON value with the line and column where it starts, so schema errors can point at it.
-
-    Containers are walked by hand; scalars go through json's own raw_decode.
-    """
-
-    _decoder = json.JSONDecoder()
+    """A JSON value with the line and column where it starts, so schema errors can point at it."""
 
     def __init__(self, value, line, column):
         self.value, self.line, self.column = value, line, column
@@ -194,23 +191,31 @@ class _Located:
             return [v.plain() for v in self.value]
         return self.value
 
-    @classmethod
-    def parse(cls, text, path):
-        walker = _Walker(text, path)
-        value = walker.value(walker.skip(0))
-        end = walker.skip(walker.pos)
-        if end != len(text):
-            walker.fail(end, "the end of the file")
-        return value
+
+def _parse_located(text, path):
+    """Parse a whole JSON document into _Located values."""
+    walker = _Walker(text, path)
+    value = walker.value(walker.skip(0))
+    end = walker.skip(walker.pos)
+    if end != len(text):
+        walker.fail(end, "the end of the file")
+    return value
+
+
+_DECODER = json.JSONDecoder()
 
 
 class _Walker:
+    """Walks containers by hand (to know where each value starts); scalars go through json's
+    own raw_decode."""
+
     def __init__(self, text, path):
         self.text, self.path, self.pos = text, path, 0
+        self.line_starts = [0] + [m.end() for m in re.finditer("\n", text)]
 
     def where(self, index):
-        line = self.text.count("\n", 0, index) + 1
-        return line, index - (self.text.rfind("\n", 0, index) + 1) + 1
+        line = bisect.bisect_right(self.line_starts, index)
+        return line, index - self.line_starts[line - 1] + 1
 
     def fail(self, index, expected):
         line, column = self.where(index)
@@ -267,9 +272,7 @@ class _Walker:
     def scalar(self, index):
         line, column = self.where(index)
         try:
-            value, self.pos = _Located._decoder.raw_decode(self.text, index)
+            value, self.pos = _DECODER.raw_decode(self.text, index)
         except json.JSONDecodeError:
             self.fail(index, "a JSON value")
-        if isinstance(value, (dict, list)):  # raw_decode only reaches here for scalars
-            self.fail(index, "a JSON scalar")
         return _Located(value, line, column)

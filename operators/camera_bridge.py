@@ -65,6 +65,12 @@ def _intrinsics(scene, camera_eval, distortion):
                                    pixel_aspect_y=r.pixel_aspect_y, distortion=distortion)
 
 
+def _depsgraph(scene):
+    if bpy.context.scene == scene:
+        return bpy.context.evaluated_depsgraph_get()
+    return scene.view_layers[0].depsgraph
+
+
 def cameras_for_frames(scene, camera, frames):
     """FrameCamera (core) of `camera` on each scene frame; the scene's current frame is restored.
 
@@ -79,8 +85,7 @@ def cameras_for_frames(scene, camera, frames):
     try:
         for frame in frames:
             scene.frame_set(int(frame))
-            depsgraph = bpy.context.evaluated_depsgraph_get()
-            evaluated = camera.evaluated_get(depsgraph)
+            evaluated = camera.evaluated_get(_depsgraph(scene))
             result.append(FrameCamera(_intrinsics(scene, evaluated, distortion),
                                       np.array(evaluated.matrix_world, dtype=float)))
     finally:
