@@ -234,6 +234,13 @@ def test_ground_from_three_tracks_puts_the_ground_in_the_x_z_plane(footage, blen
     clip = bpy.context.scene.active_clip
     ground = [t for t in clip.tracking.tracks if t.name.startswith("ground_") and t.has_bundle]
     for track in clip.tracking.tracks:
+        track.select = track in ground[:2]
+    plane = bpy.context.scene.contour_mocap_camera.subject_plane
+    before = [tuple(row) for row in plane.matrix_world]
+    with pytest.raises(RuntimeError, match="exactly three tracks"):
+        bpy.ops.contour_mocap.set_ground_from_tracks()
+    assert [tuple(row) for row in plane.matrix_world] == before
+    for track in clip.tracking.tracks:
         track.select = track in ground[:3]
     assert bpy.ops.contour_mocap.set_ground_from_tracks() == {'FINISHED'}
     frame = subject_frame(bpy.context.scene)
@@ -443,3 +450,22 @@ def test_chosen_keyframes_are_used(footage, blender, tmp_path):
     assert clip.tracking.reconstruction.average_error < 0.3
     assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
     assert path_error(solved_centres(bpy)) < 0.01
+
+
+def test_fixed_camera_scene_keeps_its_camera(footage, blender):
+    from contour_mocap.operators.camera_bridge import projection_for_frame, subject_frame
+    bpy = blender
+    _load_clip(bpy, footage)
+    assert bpy.ops.contour_mocap.set_fixed_camera(focal_length=28.0, location=(0, -6, 1.5),
+                                                   rotation=(1.4, 0, 0)) == {'FINISHED'}
+    scene = bpy.context.scene
+    camera = scene.camera
+    before = projection_for_frame(scene, camera, 1)
+    assert bpy.ops.contour_mocap.setup_scene(follow_solve=False) == {'FINISHED'}
+    assert not camera.constraints
+    np.testing.assert_allclose(projection_for_frame(scene, camera, 30), before)
+    assert (scene.frame_start, scene.frame_end) == (1, FRAMES)
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (WIDTH, HEIGHT)
+    backgrounds = camera.data.background_images
+    assert camera.data.show_background_images and [b.clip for b in backgrounds] == [scene.active_clip]
+    np.testing.assert_allclose(subject_frame(scene).axes[:, 1], (0, 0, 1), atol=1e-6)  # up = world Z
