@@ -107,7 +107,7 @@ def _sensor_fit(sensor_fit, width, height, pixel_aspect_x, pixel_aspect_y):
     return sensor_fit
 
 
-def _view_factor(fit, height, pixel_aspect_x, pixel_aspect_y, width):
+def _view_factor(fit, width, height, pixel_aspect_x, pixel_aspect_y):
     """Pixels spanned by the sensor side in use (Blender's `viewfac`)."""
     return width if fit == "HORIZONTAL" else height * pixel_aspect_y / pixel_aspect_x
 
@@ -122,7 +122,7 @@ def intrinsics_from_blender(*, lens, sensor_width, sensor_height, sensor_fit, sh
     """
     fit = _sensor_fit(sensor_fit, width, height, pixel_aspect_x, pixel_aspect_y)
     sensor = sensor_height if sensor_fit == "VERTICAL" else sensor_width  # AUTO: always the width
-    viewfac = _view_factor(fit, height, pixel_aspect_x, pixel_aspect_y, width)
+    viewfac = _view_factor(fit, width, height, pixel_aspect_x, pixel_aspect_y)
     ycor = pixel_aspect_y / pixel_aspect_x
     focal = lens * viewfac / sensor
     cx = 0.5 * width - shift_x * viewfac
@@ -137,7 +137,7 @@ def blender_lens_and_shift(intrinsics, *, sensor_width, sensor_height=24.0, sens
     w, h, pa = intrinsics.width, intrinsics.height, intrinsics.pixel_aspect
     fit = _sensor_fit(sensor_fit, w, h, pa, 1.0)
     sensor = sensor_height if sensor_fit == "VERTICAL" else sensor_width
-    viewfac = _view_factor(fit, h, pa, 1.0, w)
+    viewfac = _view_factor(fit, w, h, pa, 1.0)
     lens = intrinsics.focal * sensor / viewfac
     shift_x = (0.5 * w - intrinsics.cx) / viewfac
     shift_y = (intrinsics.cy - 0.5 * h) / (pa * viewfac)
@@ -219,7 +219,7 @@ class FrameCamera:
         denom = d @ n
         with np.errstate(divide="ignore", invalid="ignore"):
             s = ((np.asarray(plane_point, dtype=float) - self.centre) @ n) / denom
-        s = np.where(s > 0, s, np.nan)
+        s = np.where(np.isfinite(s) & (s > 0), s, np.nan)
         return self.centre + d * s[:, None]
 
 

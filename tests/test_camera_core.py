@@ -80,6 +80,11 @@ def test_intersect_plane_finds_the_ground_point():
     ahead = cam.depth(ground) > 0
     hit = cam.intersect_plane(cam.project(ground[ahead]), (0, 0, 0), (0, 0, 1))
     np.testing.assert_allclose(hit, ground[ahead], atol=1e-9)
+    # A ray parallel to the plane, and a plane behind the camera, are missed.
+    level = FrameCamera(Intrinsics(W, H, 500.0, W / 2, H / 2), np.array(
+        [[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 2.0], [0, 0, 0, 1]], dtype=float))  # looks along +Y at z = 2
+    assert np.isnan(level.intersect_plane([(W / 2, H / 2)], (0, 0, 0), (0, 0, 1))).all()
+    assert np.isnan(level.intersect_plane([(W / 2, H / 2)], (0, -5, 0), (0, 1, 0))).all()
 
 
 @pytest.mark.parametrize("fit", ["AUTO", "HORIZONTAL", "VERTICAL"])
