@@ -68,48 +68,69 @@ def number(value):
     return None if value is None or np.isnan(value) else float(value)
 
 
-def score(dataset, result, reference):
-    """The JSON fields of issue 7 from a pipeline result (docs/benchmarks.md)."""
-    indices = [int(i) for i in result["frames"]]
-    initial = dataset.initial_frame
-    later = [k for k, i in enumerate(indices) if i > initial]   # after the initial fit
-    truth = {i: dataset.read_mask(i) for i in indices}
-    seg = [metrics.silhouette_iou(result["segmentation_masks"][k], truth[indices[k]]) for k in later]
-    model = [metrics.silhouette_iou(result["model_masks"][k], truth[indices[k]]) for k in later]
+def mask_scores(dataset, result, later):
+    """Mean segmentation J over the frames that were not segmentation keys, and mean model
+    silhouette IoU over the frames after the initial fit (a missing model mask scores 0)."""
+    indices = result["frames"]
+    keys = set(result.get("segmentation_keys", [dataset.initial_frame]))
+    after = set(later)
+    seg, model = [], []
+    for k, index in enumerate(indices):
+        if index in keys and k not in after:
+            continue
+        truth = dataset.read_mask(index)
+        if index not in keys and result["segmentation_masks"][k] is not None:
+            seg.append(metrics.silhouette_iou(result["segmentation_masks"][k], truth))
+        if k in after:
+            mask = result["model_masks"][k]
+            model.append(0.0 if mask is None else metrics.silhouette_iou(mask, truth))
+    return mean(seg), mean(model)
 
-    pixels, visible = dataset.joints_2d()
+
+def pck_scores(dataset, result, later):
+    """PCK@0.1, PCK@0.2 and the number of joints counted, over the frames after the initial fit."""
     names = dataset.joint_names
-    predicted = np.full((len(indices), len(names), 2), np.nan)
+    predicted = np.full((len(result["frames"]), len(names), 2), np.nan)
     for j, name in enumerate(names):
         if name in result["joints_2d"]:
-            predicted[:, j] = np.asarray(result["joints_2d"][name], float).reshape(len(indices), 2)
-    rows = np.array([indices[k] for k in later], int)
-    scales = np.array([metrics.pck_scale(truth[i]) for i in rows])
-    sub_pred = predicted[later] if later else np.zeros((0, len(names), 2))
-    sub_truth, sub_vis = pixels[rows], visible[rows]
+            predicted[:, j] = np.asarray(result["joints_2d"][name], float).reshape(-1, 2)
+    rows = np.array([result["frames"][k] for k in later], int)
+    pixels, visible = dataset.joints_2d()
+    truth, vis = pixels[rows], visible[rows]
+    scales = np.array([metrics.pck_scale(dataset.read_mask(i)) for i in rows])
+    guess = predicted[later] if later else np.zeros((0, len(names), 2))
+    return (number(metrics.pck(guess, truth, vis, scales, 0.1)), number(metrics.pck(guess, truth, vis, scales, 0.2)),
+            int(np.count_nonzero(metrics.pck_candidates(truth, vis))))
 
-    angle_error = None
+
+def angle_score(dataset, result, later, reference):
+    """Mean in-plane angle error (degrees) after the initial fit; None unless the dataset has
+    angles and is tracked with its own rig."""
     truth_angles = dataset.angles()
-    if truth_angles is not None and rig_key(reference) == rig_key(default_reference(dataset)):
-        bones, values = truth_angles
-        guess = np.full((len(later), len(bones)), np.nan)
-        for b, bone in enumerate(bones):
-            if bone in result.get("angles", {}):
-                guess[:, b] = np.asarray(result["angles"][bone], float)[later]
-        angle_error = number(metrics.mean_angle_error_deg(guess, values[rows]))
+    if truth_angles is None or rig_key(reference) != rig_key(default_reference(dataset)):
+        return None
+    bones, values = truth_angles
+    guess = np.full((len(later), len(bones)), np.nan)
+    for b, bone in enumerate(bones):
+        if bone in result.get("angles", {}):
+            guess[:, b] = np.asarray(result["angles"][bone], float)[later]
+    rows = [result["frames"][k] for k in later]
+    return number(metrics.mean_angle_error_deg(guess, values[rows]))
 
+
+def score(dataset, result, reference):
+    """The JSON fields of issue 7 from a pipeline result (docs/benchmarks.md)."""
+    result = {**result, "frames": [int(i) for i in result["frames"]]}
+    later = [k for k, i in enumerate(result["frames"]) if i > dataset.initial_frame]
+    seg_iou, model_iou = mask_scores(dataset, result, later)
+    pck_01, pck_02, counted = pck_scores(dataset, result, later)
     timings = result.get("timings", {})
-    tracked = len(later)
     return {
-        "segmentation": {"iou_mean": mean(seg), "fps": rate(len(indices), timings.get("segmentation_seconds"))},
-        "tracking": {
-            "silhouette_iou_mean": mean(model),
-            "pck_0.1": number(metrics.pck(sub_pred, sub_truth, sub_vis, scales, 0.1)),
-            "pck_0.2": number(metrics.pck(sub_pred, sub_truth, sub_vis, scales, 0.2)),
-            "pck_joints": int(np.count_nonzero(metrics.pck_candidates(sub_truth, sub_vis))),
-            "angle_error_deg": angle_error,
-            "fps": rate(tracked, timings.get("tracking_seconds")),
-        },
+        "segmentation": {"iou_mean": seg_iou,
+                         "fps": rate(len(result["frames"]), timings.get("segmentation_seconds"))},
+        "tracking": {"silhouette_iou_mean": model_iou, "pck_0.1": pck_01, "pck_0.2": pck_02,
+                     "pck_joints": counted, "angle_error_deg": angle_score(dataset, result, later, reference),
+                     "fps": rate(len(later), timings.get("tracking_seconds"))},
         "timings": {k: float(v) for k, v in timings.items()},
     }
 

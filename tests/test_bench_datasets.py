@@ -113,7 +113,7 @@ def ground_truth_result(dataset, frames, shift=0.0):
     scales = np.array([metrics.pck_scale(m) for m in masks])
     joints = {name: pixels[frames, j] + np.outer(shift * scales, [1.0, 0.0])
               for j, name in enumerate(dataset.joint_names)}
-    result = {"frames": frames, "segmentation_masks": masks, "model_masks": masks, "joints_2d": joints,
+    result = {"frames": frames, "segmentation_masks": list(masks), "model_masks": list(masks), "joints_2d": joints,
               "timings": {"segmentation_seconds": 2.0, "tracking_seconds": 1.0}}
     angles = dataset.angles()
     if angles is not None:
@@ -154,3 +154,17 @@ def test_run_all_rewrites_only_its_results_section(tmp_path):
     assert "| davis:dog | - | 60 | 0.912 | 20.0 | 0.800 | 0.500 | 0.750 | - | 30.5 | 12.2 | 512.0 |" in text
     assert "| demo | - | failed: bench: error: no pipeline |" in text
     assert "nproc" in text and "tools/contour-mocap bench --dataset demo" in text
+
+
+def test_segmentation_is_scored_apart_from_its_key_frames(tmp_path):
+    dataset = Dataset.open(davis.build("dog", tmp_path / "dog", DATA))
+    assert dataset.initial_frame == 3                     # the first BADJA frame
+    frames = list(range(len(dataset)))
+    result = ground_truth_result(dataset, frames)
+    result["segmentation_keys"] = [0]                     # segmented from the frame-0 mask
+    result["segmentation_masks"][1] = np.zeros_like(result["segmentation_masks"][1])
+    result["model_masks"][2] = None                       # before the initial fit: not scored
+    scores = score(dataset, result, "default_dog")
+    assert scores["segmentation"]["iou_mean"] == pytest.approx(58 / 59)
+    assert scores["tracking"]["silhouette_iou_mean"] == 1.0
+    assert scores["tracking"]["fps"] == len(frames) - 4   # frames 4..59 in one second
