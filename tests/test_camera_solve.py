@@ -180,6 +180,7 @@ def marker_reprojection(bpy):
     return float(np.mean(errors)), len(errors)
 
 
+@pytest.mark.slow
 def test_solve_camera_recovers_the_true_path(footage, blender):
     bpy = blender
     clip = _load_clip(bpy, footage)
