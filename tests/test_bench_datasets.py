@@ -168,3 +168,12 @@ def test_segmentation_is_scored_apart_from_its_key_frames(tmp_path):
     assert scores["segmentation"]["iou_mean"] == pytest.approx(58 / 59)
     assert scores["tracking"]["silhouette_iou_mean"] == 1.0
     assert scores["tracking"]["fps"] == len(frames) - 4   # frames 4..59 in one second
+
+
+def test_davis_subject_frame_faces_the_way_the_dog_does(tmp_path):
+    right = Dataset.open(davis.build("dog", tmp_path / "dog", DATA)).subject_frame()
+    left = Dataset.open(davis.build("dog-agility", tmp_path / "agility", DATA)).subject_frame()
+    # camera +X is image-right; the dog faces right, the agility dog (running leftwards) left
+    assert right.axes[:, 0] @ [1.0, 0.0, 0.0] > 0.99
+    assert left.axes[:, 0] @ [1.0, 0.0, 0.0] < -0.99
+    assert np.allclose(right.axes[:, 1], [0.0, 0.0, 1.0]) and np.allclose(left.axes[:, 1], [0.0, 0.0, 1.0])

@@ -6,8 +6,8 @@ point at the centre, placed at the world origin looking along +Y with +Z up (Ble
 90 degrees about X), so the world keeps Blender's convention that +Z is up. The subject frame is
 the vertical plane facing the camera at the depth where the first annotated frame's mask spans
 `BODY_LENGTH` metres; its origin sits below the mask's centroid at the mask's lowest row (the
-ground), x points the way the animal faces (nose versus tail base in that frame), y up, z towards
-the camera. These are assumptions, not measurements: a reference model is scaled to fit anyway.
+ground), x points the way the animal faces in that frame (`faces_right`), y up, z = x cross y.
+These are assumptions, not measurements: a reference model is scaled to fit anyway.
 """
 
 from pathlib import Path
@@ -31,6 +31,16 @@ FPS = 24.0
 def sequence_folders(data_root, sequence):
     base = Path(data_root) / "davis2016_480p"
     return base / "JPEGImages" / "480p" / sequence, base / "Annotations" / "480p" / sequence
+
+
+def faces_right(xy, names):
+    """Whether the animal faces image-right: its fore end (head, neck, fore legs) lies right of
+    its hind end (tail, hind legs), by the mean x of whichever of them are annotated."""
+    fore = [i for i, n in enumerate(names) if n.startswith("upper_") or n in ("neck_lower", "jaw", "nose")
+            or n.endswith("_ear")]
+    hind = [i for i, n in enumerate(names) if n.startswith(("lower_", "tail_"))]
+    front, back = np.nanmean(xy[fore, 0]), np.nanmean(xy[hind, 0])
+    return bool(np.isnan(front) or np.isnan(back) or front >= back)
 
 
 def subject_frame(camera, mask, facing_right):
@@ -66,10 +76,8 @@ def build(sequence, out_dir, data_root):
         pixels.append(points_to_json(xy))
         visible.append([bool(v) for v in vis])
     initial = min(stems.index(s) for s in annotations)
-    xy0 = annotations[stems[initial]][0]
     names = list(badja.JOINTS.values())
-    nose, tail = xy0[names.index("nose")], xy0[names.index("tail_0")]
-    facing_right = bool(np.isnan(nose[0]) or np.isnan(tail[0]) or nose[0] >= tail[0])
+    facing_right = faces_right(annotations[stems[initial]][0], names)
     mask0 = cv2.imread(str(masks[initial]), cv2.IMREAD_GRAYSCALE) > 127
     frame = subject_frame(camera, mask0, facing_right)
 
