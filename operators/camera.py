@@ -279,6 +279,12 @@ def import_tracks(context, clip, filepath, settings, *, replace=True, target_err
     tracks = read_tracks(filepath)
     if not tracks:
         raise InputError(f"{filepath}: the file holds no tracks")
+    length = clip.frame_duration
+    for track in tracks:
+        outside = track.frames[(track.frames < 1) | (track.frames > length)]
+        if len(outside):
+            raise InputError(f"{filepath}: track {track.name!r} has a marker on frame {outside[0]}, "
+                             f"outside the clip's frames 1-{length}")
     scene = context.scene
     with clip_transaction(context, clip) as work, clip_editor(context, work) as space:
         scene.frame_start, scene.frame_end = _clip_frames(work)

@@ -273,6 +273,18 @@ def test_too_few_tracks_is_reported_and_changes_nothing(footage, blender, tmp_pa
     assert _scene_state(bpy) == before
 
 
+def test_tracks_outside_the_clip_are_reported_and_change_nothing(footage, blender, tmp_path):
+    bpy = blender
+    _load_clip(bpy, footage)
+    tracks = ground_truth_tracks()
+    late = Track("late", np.array([FRAMES, FRAMES + 1]), np.array([(10.0, 10.0), (11.0, 10.0)]))
+    write_tracks_json(tmp_path / "late.json", tracks + [late])
+    before = _scene_state(bpy)
+    with pytest.raises(RuntimeError, match=f"'late' has a marker on frame {FRAMES + 1}, outside the clip's frames"):
+        bpy.ops.contour_mocap.import_tracks(filepath=str(tmp_path / "late.json"))
+    assert _scene_state(bpy) == before
+
+
 def test_blank_footage_has_nothing_to_track(blender, tmp_path):
     import cv2
     bpy = blender
