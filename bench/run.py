@@ -22,7 +22,7 @@ from contour_mocap.core import metrics
 from contour_mocap.core.errors import InputError
 
 from . import datasets
-from .datasets.joint_targets import joint_targets, rig_key
+from .datasets.joint_targets import joint_targets, rig_key, scored_joints
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_DATA_ROOT = REPO.parent / "shared" / "data"
@@ -87,8 +87,9 @@ def mask_scores(dataset, result, later):
     return mean(seg), mean(model)
 
 
-def pck_scores(dataset, result, later):
-    """PCK@0.1, PCK@0.2 and the number of joints counted, over the frames after the initial fit."""
+def pck_scores(dataset, result, later, reference):
+    """PCK@0.1, PCK@0.2 and the number of joints counted, over the frames after the initial fit
+    and the joints scored for this reference (joint_targets.scored_joints)."""
     names = dataset.joint_names
     predicted = np.full((len(result["frames"]), len(names), 2), np.nan)
     for j, name in enumerate(names):
@@ -96,7 +97,8 @@ def pck_scores(dataset, result, later):
             predicted[:, j] = np.asarray(result["joints_2d"][name], float).reshape(-1, 2)
     rows = np.array([result["frames"][k] for k in later], int)
     pixels, visible = dataset.joints_2d()
-    truth, vis = pixels[rows], visible[rows]
+    scored = np.isin(names, scored_joints(dataset, reference))
+    truth, vis = pixels[rows], visible[rows] & scored
     scales = np.array([metrics.pck_scale(dataset.read_mask(i)) for i in rows])
     guess = predicted[later] if later else np.zeros((0, len(names), 2))
     return (number(metrics.pck(guess, truth, vis, scales, 0.1)), number(metrics.pck(guess, truth, vis, scales, 0.2)),
@@ -123,7 +125,7 @@ def score(dataset, result, reference):
     result = {**result, "frames": [int(i) for i in result["frames"]]}
     later = [k for k, i in enumerate(result["frames"]) if i > dataset.initial_frame]
     seg_iou, model_iou = mask_scores(dataset, result, later)
-    pck_01, pck_02, counted = pck_scores(dataset, result, later)
+    pck_01, pck_02, counted = pck_scores(dataset, result, later, reference)
     timings = result.get("timings", {})
     return {
         "segmentation": {"iou_mean": seg_iou,

@@ -7,7 +7,7 @@ import pytest
 
 from contour_mocap.bench.datasets import badja, davis, demo, gltf
 from contour_mocap.bench.datasets.contract import Dataset
-from contour_mocap.bench.datasets.joint_targets import joint_targets
+from contour_mocap.bench.datasets.joint_targets import joint_targets, scored_joints
 from contour_mocap.bench import run_all
 from contour_mocap.bench.run import score
 from contour_mocap.core import metrics
@@ -104,6 +104,18 @@ def test_demo_dog_walks_then_sits_on_its_masks(blender, tmp_path):
     assert centre[-1, 1] < centre[0, 1] - 0.05      # and ends lower, seated
     names, angles = dataset.angles()
     assert "lfemur" in names and np.isfinite(angles[:, names.index("lfemur")]).all()
+    # another rig is scored on the dog's BADJA points: the Husky's counterparts, named as in BADJA
+    husky = data_path("quaternius_animated_animals", "Husky.glb")
+    badja_names = set(dataset.meta["joints"]["sets"]["badja"])
+    assert set(scored_joints(dataset, str(husky))) == badja_names and len(badja_names) == 18
+    assert joint_targets(dataset, str(husky))["upper_right_1"] == ("FrontLowerLeg.R", "head")
+    assert set(joint_targets(dataset, "default_dog")) == set(dataset.meta["joints"]["sets"]["rig"])
+    result = ground_truth_result(dataset, list(range(10)), shift=0.15)
+    for name in dataset.meta["joints"]["sets"]["rig"]:
+        result["joints_2d"][name][:] = np.nan   # the Husky has none of the dog's own joints
+    scores = score(dataset, result, str(husky))
+    assert scores["tracking"]["pck_0.2"] == 1.0 and scores["tracking"]["pck_0.1"] == 0.0
+    assert scores["tracking"]["angle_error_deg"] is None and 0 < scores["tracking"]["pck_joints"] <= 18 * 9
 
 
 def ground_truth_result(dataset, frames, shift=0.0):

@@ -13,6 +13,7 @@ from contour_mocap.core.errors import InputError
 from contour_mocap.core.obj_mesh import read_obj
 
 from . import dog_motion, synthetic_scene
+from .joint_targets import badja_correspondences
 from .contract import write_meta
 
 ASSETS = Path(__file__).resolve().parent.parent.parent / "assets" / "default_dog"
@@ -91,6 +92,7 @@ def build(out_dir, frames=None, width=854, height=480):
                  "motion": {"walk_frames": walk, "sit_frames": sit, "hold_frames": hold}}
     meta = synthetic_scene.film(scene, armature, [mesh], set_pose, count, out_dir, forward_hint=forward,
                                 leaf_tails=True, name="demo", reference=reference, fps=FPS,
-                                width=width, height=height, seed=7)
+                                width=width, height=height, seed=7,
+                                badja_joints=[(n, b, e) for n, (b, e) in badja_correspondences("default_dog").items()])
     write_meta(out_dir, meta)
     return Path(out_dir)

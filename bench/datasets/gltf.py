@@ -11,6 +11,7 @@ import numpy as np
 from contour_mocap.core.errors import InputError
 
 from . import synthetic_scene
+from .joint_targets import badja_correspondences, rig_key
 from .contract import write_meta
 
 FPS = 24
@@ -44,6 +45,15 @@ def forward_direction(armature):
     return forward / np.linalg.norm(forward)
 
 
+def badja_points(glb):
+    """[(BADJA name, bone, end)] of the rig, if bench/correspondences has a file for it."""
+    try:
+        table = badja_correspondences(rig_key(glb))
+    except InputError:
+        return []
+    return [(name, bone, end) for name, (bone, end) in table.items()]
+
+
 def build(glb, action_name, out_dir, frames=None, width=854, height=480):
     """Render the dataset into out_dir; frames defaults to two loops of the action."""
     glb = Path(glb)
@@ -71,6 +81,7 @@ def build(glb, action_name, out_dir, frames=None, width=854, height=480):
     reference = {"kind": "gltf", "path": str(glb.resolve()), "action": action_name}
     meta = synthetic_scene.film(scene, armature, meshes, set_pose, count, out_dir, forward_hint=forward,
                                 leaf_tails=False, name=f"gltf:{glb.name}:{action_name}", reference=reference,
-                                fps=FPS, width=width, height=height, seed=len(glb.name))
+                                fps=FPS, width=width, height=height, badja_joints=badja_points(glb),
+                                seed=len(glb.name))
     write_meta(out_dir, meta)
     return Path(out_dir)

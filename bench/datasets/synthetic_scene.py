@@ -277,24 +277,29 @@ def binarize_masks(folder, stems):
 
 
 def film(scene, armature, subjects, set_pose, count, out_dir, *, forward_hint, leaf_tails, name,
-         reference, fps, width, height, seed=0):
+         reference, fps, width, height, badja_joints=(), seed=0):
     """Render footage and masks of `count` frames and return the dataset.json dict.
 
     set_pose(i) puts the scene at clip frame i. The ground, camera and world are added here.
+    badja_joints [(BADJA name, bone, end)] (the rig's bench/correspondences file) are filmed as
+    extra joints under their BADJA names, so another rig can be scored on them.
     """
     out_dir = Path(out_dir)
     stems = [f"{i:05d}" for i in range(count)]
     deforming = weighted_bones(subjects)
-    joints = joint_list(armature, deforming, leaf_tails)
+    own = joint_list(armature, deforming, leaf_tails)
+    joints = own + list(badja_joints)
     bones = [b.name for b in armature.data.bones if b.name in deforming]
+    point_bones = list(dict.fromkeys(bones + [bone for _, bone, _ in joints]))
 
-    heads, tails, world_joints = ground_truth(armature, bones, joints, set_pose, count)
-    frame = subject_frame_of(world_joints[0], forward_hint)
-    angles = bone_angles(heads, tails, frame)
-    local = frame.to_local(world_joints.reshape(-1, 3)).reshape(world_joints.shape)
+    heads, tails, world_joints = ground_truth(armature, point_bones, joints, set_pose, count)
+    world_own = world_joints[:, :len(own)]     # the rig's own joints frame the shot
+    frame = subject_frame_of(world_own[0], forward_hint)
+    angles = bone_angles(heads[:, :len(bones)], tails[:, :len(bones)], frame)
+    local = frame.to_local(world_own.reshape(-1, 3)).reshape(world_own.shape)
     length = float(np.ptp(local[0, :, 0]))
     rise = float(np.ptp(local[:, :, 1]))
-    centres = (world_joints.min(axis=1) + world_joints.max(axis=1)) / 2.0   # box centres
+    centres = (world_own.min(axis=1) + world_own.max(axis=1)) / 2.0   # box centres
     targets = smooth_targets(centres)
     span = float(np.ptp(centres[:, :2], axis=0).max()) + length
 
@@ -323,6 +328,7 @@ def film(scene, armature, subjects, set_pose, count, out_dir, *, forward_hint, l
         "subject_frame": matrix_to_json(frame.matrix),
         "reference": reference,
         "joints": {"names": [j[0] for j in joints], "bones": [[j[1], j[2]] for j in joints],
+                   "sets": {"rig": [j[0] for j in own], "badja": [j[0] for j in badja_joints]},
                    "pixels": [points_to_json(p) for p in pixels], "visible": visible.tolist()},
         "joints_3d": [points_to_json(p) for p in world_joints],
         "angles": {"names": bones, "values": [[None if math.isnan(a) else float(a) for a in row] for row in angles]},
