@@ -99,7 +99,8 @@ def machine():
                 break
     except OSError:
         pass
-    return f"{os.cpu_count()} cores (nproc), {model}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{cores} cores (nproc), {model}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
 
 
 def results_section(results, commands):
