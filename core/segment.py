@@ -30,7 +30,7 @@ class SegmentSettings:
     work_scale: float = 0.35        # GrabCut and flow run at this fraction of the frame size
     inner_radius: float = 8.0       # sure subject: the moved mask eroded by this much
     outer_radius: float = 32.0      # sure background: beyond the moved mask dilated by this much
-    motion_gain: float = 1.0        # ... plus this times the subject's speed (px/frame): fast
+    motion_gain: float = 3.0        # ... plus this times the subject's speed (px/frame): fast
     max_outer_radius: float = 96.0  # motion makes the flow, so the moved mask, less certain
     crop_margin: float = 24.0       # sure background kept around the band (the background's colours)
     keep: str = "overlapping"       # "overlapping": pieces mostly inside the moved mask; "largest"
@@ -127,8 +127,9 @@ def cut(image, prior, colour, settings, speed=0.0):
     sure = labels == cv2.GC_BGD
     if sure.sum() < 64:
         sure = (labels == cv2.GC_BGD) | (labels == cv2.GC_PR_BGD)
-    background_gmm = fit_gmm(crop[sure])
-    cv2.grabCut(crop, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
+    features = colour.features(crop)
+    background_gmm = fit_gmm(features[sure])
+    cv2.grabCut(features, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
     result = np.zeros((height, width), bool)
     result[y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     return result

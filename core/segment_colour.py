@@ -19,6 +19,7 @@ def _bin_index(image):
 
 
 _COMPONENTS = 5           # cv2.grabCut's GMMs have 5 components
+_RATIO_GAIN = 24.0        # feature levels per unit of log ratio (-5..5 spans most of 0..255)
 _SAMPLES = 3000           # pixels a GMM is fitted on (enough for 5 colours, and fast)
 
 
@@ -79,8 +80,19 @@ class ColourModel:
         if len(pixels) > _SAMPLES:
             pixels = pixels[rng.choice(len(pixels), _SAMPLES, replace=False)]
         self._samples.append(pixels)
-        pool = np.concatenate(self._samples)
-        self.subject_gmm = fit_gmm(pool, seed=RNG_SEED)
+        pool = np.concatenate(self._samples)[:, None, :]  # features of every key's samples under
+        self.subject_gmm = fit_gmm(self.features(pool), seed=RNG_SEED)  # the ratio as it is now
+
+    def features(self, image):
+        """The image as GrabCut sees it: lightness, the key frames' log ratio, blue-yellow.
+
+        cv2.grabCut takes 8-bit three-channel images and models them with its own GMMs; giving it
+        the histogram's verdict as a channel lets both its GMMs and its edge weights use what the
+        key frames say about colour, which 5 Gaussians on BGR cannot express.
+        """
+        lab = cv2.cvtColor(image, cv2.COLOR_BGR2LAB)
+        ratio = np.clip(self.log_ratio(image) * _RATIO_GAIN + 128, 0, 255).astype(np.uint8)
+        return np.ascontiguousarray(np.dstack([lab[..., 0], ratio, lab[..., 2]]))
 
     def log_ratio(self, image):
         """Per pixel log p(colour | subject) - log p(colour | background)."""
