@@ -18,7 +18,7 @@ from contour_mocap.core.segment_run import SegmentRun
 from conftest import REPO, data_path
 
 # Generous floors (bench/segmentation.py prints the real figures): regressions fail, noise does not.
-FLOORS = {"dog": 0.75, "dog-agility": 0.6}
+FLOORS = {"dog": 0.8, "dog-agility": 0.7}
 
 
 def frames_dir(sequence):
