@@ -225,3 +225,17 @@ def test_command_reports_a_wrong_size_mask(tmp_path):
     assert done.stderr.strip().splitlines() == [
         f"contour_mocap: error: the init mask {small} is 10x10 but the frames are 854x480"]
     assert not out.exists()
+
+
+def test_a_subject_leaving_the_frame_is_flagged():
+    """The first dog frame panned 60 px per frame to the left until the dog has left it."""
+    source = FrameSource(frames_dir("dog"))
+    image, gt = source.read(0), truth("dog", source.names[0])
+
+    def panned(i):
+        return cv2.warpAffine(image, np.float32([[1, 0, -60 * i], [0, 1, 0]]), (854, 480))
+
+    results = list(propagate(((i, panned(i)) for i in range(12)), {0: gt}))
+    assert [r.flagged for r in results[:4]] == [False] * 4
+    assert "leaving the frame" in " ".join(r.flag for r in results[5:9])
+    assert all(r.flag.startswith("subject lost") and not r.mask.any() for r in results[10:])
