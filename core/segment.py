@@ -250,6 +250,12 @@ class Propagator:
             got = "nothing" if image is None else f"{image.shape[1]}x{image.shape[0]}"
             raise InputError(f"frame {index} is {got}, expected {self.frame_shape[1]}x{self.frame_shape[0]}")
 
+    def learn_colours(self, image, mask):
+        """Add an artist-checked frame from elsewhere in the clip to the colour models only."""
+        self._check_frame("of an earlier key", image)
+        mask = check_key_mask(mask, self.frame_shape, "the mask of an earlier key frame")
+        self._colour.learn(self._small(image), self._small(mask.astype(np.float32)) > 0.5)
+
     def key(self, index, image, mask, excluded=None):
         """An artist-checked frame: its mask is taken as is and teaches the colour model."""
         self._check_frame(index, image)
@@ -307,12 +313,14 @@ class Propagator:
 
 
 def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_next_key=False,
-              progress=None, total=None):
+              earlier_keys=(), progress=None, total=None):
     """Yield a FrameMask for each (index, image) of `frames`, in order.
 
     `keys` maps frame index -> artist-checked mask; the first frame must be one. `excluded`
     maps key frame index -> a region left out of the translation mask (the tail), carried along
-    with the subject. With `until_next_key` the run stops before the next key frame after the
+    with the subject. `earlier_keys` are (image, mask) pairs of key frames before the first,
+    learned into the colour models (a re-run from a correction keeps what the artist checked
+    before it). With `until_next_key` the run stops before the next key frame after the
     first (re-propagating a correction leaves the frames from the next correction on alone).
     Stopping early is the caller's: stop iterating, everything yielded is final.
     """
@@ -325,6 +333,8 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
             if image is None or np.asarray(image).ndim != 3:
                 raise InputError(f"frame {index} is not a colour image")
             propagator = Propagator(image.shape, settings)
+            for earlier_image, earlier_mask in earlier_keys:
+                propagator.learn_colours(earlier_image, earlier_mask)
         elif until_next_key and index in keys:
             return
         if index in keys:

@@ -19,10 +19,11 @@ class SegmentRun:
     `keys` maps frame index -> bool mask; the start frame must be one. With `until_next_key`
     the run stops before the next key frame (re-propagating a correction). `store_keys` also
     writes the key masks into the cache's keys folder (the operator's record of corrections).
+    `earlier_keys` are (index, mask) of key frames before `start` whose colours still count.
     """
 
     def __init__(self, source, cache, keys, start=0, end=None, settings=SegmentSettings(),
-                 excluded=None, until_next_key=False, store_keys=False):
+                 excluded=None, until_next_key=False, store_keys=False, earlier_keys=()):
         if len(source) == 0:
             raise InputError("the clip has no frames")
         self.source = source
@@ -40,7 +41,9 @@ class SegmentRun:
         self._store_keys = store_keys
         self._excluded = excluded
         frames = ((index, image) for index, _, image in source.frames(self.start, self.end))
-        self._results = propagate(frames, keys, settings, excluded=excluded, until_next_key=until_next_key)
+        earlier = ((source.read(index), mask) for index, mask in earlier_keys)
+        self._results = propagate(frames, keys, settings, excluded=excluded, until_next_key=until_next_key,
+                                  earlier_keys=earlier)
         self._started = time.perf_counter()
         cache.begin()
 

@@ -129,10 +129,13 @@ def prepare_run(context, clip, correct=False):
         keys[start] = correct_mask(image, cache.read(name, image.shape), keep, remove)
         later = [names[k] for k in cache.key_names() if k in names and names[k] > start]
         end = min([end] + [i - 1 for i in later])  # the next correction and after stay as they are
+        earlier = [(names[k], cache.read(k, image.shape, keys=True))
+                   for k in cache.key_names() if k in names and names[k] < start]
     else:
         keys[start] = start_key(clip, settings, source, start, frame)
+        earlier = []
     run = SegmentRun(source, cache, keys, start, end, SegmentSettings(work_scale=settings.work_scale),
-                     store_keys=True)
+                     store_keys=True, earlier_keys=earlier)
     return run, settings, cache
 
 

@@ -54,8 +54,8 @@ def test_davis_mean_j_floor(davis_j, sequence):
     assert davis_j[sequence] >= FLOORS[sequence]
 
 
-def _run_into(cache_dir, source, keys, start, end):
-    run = SegmentRun(source, MaskCache(cache_dir), keys, start, end, store_keys=True)
+def _run_into(cache_dir, source, keys, start, end, earlier_keys=()):
+    run = SegmentRun(source, MaskCache(cache_dir), keys, start, end, store_keys=True, earlier_keys=earlier_keys)
     while run.step():
         pass
     return run.finish()
@@ -75,7 +75,7 @@ def test_correction_changes_only_that_frame_and_later_up_to_the_next(tmp_path):
     _run_into(tmp_path, source, {25: truth("dog", source.names[25])}, 25, 29)
     after_key = _cache_bytes(tmp_path)
     corrected = truth("dog", source.names[12])
-    _run_into(tmp_path, source, {12: corrected}, 12, 24)
+    _run_into(tmp_path, source, {12: corrected}, 12, 24, earlier_keys=[(0, first)])  # frame 0's colours count
     after = _cache_bytes(tmp_path)
     names = source.names
     assert all(after[f"{n}.png"] == before[f"{n}.png"] for n in names[:12])
