@@ -80,11 +80,13 @@ def strokes_from_truth(mask, truth, min_area=50, per_region=3, radius=4):
 def run_with_strokes(sequence, every=20, settings=SegmentSettings()):
     """Per-frame J of the uncorrected frames with a stroke correction every `every` frames."""
     source = FrameSource(DAVIS / "JPEGImages" / "480p" / sequence)
-    key, start, per_frame = ground_truth(sequence, source.names[0]), 0, {}
+    key, start, per_frame, earlier = ground_truth(sequence, source.names[0]), 0, {}, []
     while start < len(source):
         stop = min(start + every, len(source) - 1)
         frames = ((i, image) for i, _, image in source.frames(start, stop))
-        for result in propagate(frames, {start: key}, settings):
+        history = [(source.read(i), mask) for i, mask in earlier]  # as the operator's re-run does
+        earlier.append((start, key))
+        for result in propagate(frames, {start: key}, settings, earlier_keys=history):
             if result.index == stop and stop == start + every:
                 truth = ground_truth(sequence, source.names[stop])
                 keep, remove = strokes_from_truth(result.mask, truth)
