@@ -94,7 +94,8 @@ def _disc(radius):
 
 
 def cut(image, prior, colour, settings, speed=0.0):
-    """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool.
+    """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool,
+    or None when GrabCut cannot run on the frame's colours.
 
     `speed` (full-frame px per frame) widens the band where the cut may move the edge."""
     height, width = prior.shape
@@ -129,7 +130,10 @@ def cut(image, prior, colour, settings, speed=0.0):
         sure = (labels == cv2.GC_BGD) | (labels == cv2.GC_PR_BGD)
     features = colour.features(crop)
     background_gmm = fit_gmm(features[sure])
-    cv2.grabCut(features, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
+    try:
+        cv2.grabCut(features, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
+    except cv2.error:  # a degenerate colour model (GrabCut asserts on it): no cut for this frame
+        return None
     result = np.zeros((height, width), bool)
     result[y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     return result
@@ -291,14 +295,18 @@ class Propagator:
             if shift != (0, 0):
                 moved = [_shifted(m, shift) for m in moved]
                 prior = moved[0] > 0.5
+        reason = ""
         if not prior.any():
             result, reason = prior, lost_reason(prior, prior, self.work_shape, self._key_area, self.settings)
             carried = self._mask  # hold the last position: the subject may come back
         else:
             result = cut(small, prior, self._colour, self.settings, speed)
+            if result is None:
+                result = prior
+                reason = "GrabCut could not run on this frame's colours: the moved mask was kept"
             anchor = cv2.dilate(prior.astype(np.uint8), _disc(self.settings.work(self.settings.anchor_radius))) > 0
             result = clean(result, anchor, self.settings)
-            reason = lost_reason(result, prior, self.work_shape, self._key_area, self.settings)
+            reason = reason or lost_reason(result, prior, self.work_shape, self._key_area, self.settings)
             if reason.startswith("subject lost"):
                 result = prior  # the moved mask is a better guess than a collapsed cut
             carried = result.astype(np.float32)

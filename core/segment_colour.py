@@ -47,9 +47,9 @@ def fit_gmm(pixels, seed=None):
         weights[k] = len(members) / len(data)
         means[k] = members.mean(axis=0)
         centred = members - means[k]
-        covariances[k] = centred.T @ centred / len(members)
-        if np.linalg.det(covariances[k]) <= np.finfo(float).eps:
-            covariances[k] += 0.01 * np.eye(3)  # as GrabCut does for a flat component
+        # Quantisation noise of 8-bit levels, added always: a flat component (a saturated
+        # highlight, a clipped ratio) would otherwise be singular, which cv2.grabCut asserts on.
+        covariances[k] = centred.T @ centred / len(members) + 0.1 * np.eye(3)
     return np.concatenate([weights, means.ravel(), covariances.ravel()])[None, :]
 
 

@@ -95,8 +95,11 @@ def _grabcut(image, labels, keep, remove):
         raise InputError("the box or strokes leave no background to learn from")
     crop = np.ascontiguousarray(image[y0:y1, x0:x1])
     cv2.setRNGSeed(RNG_SEED)
-    cv2.grabCut(crop, crop_labels, None, np.zeros((1, 65)), np.zeros((1, 65)), _ITERATIONS,
-                cv2.GC_INIT_WITH_MASK)
+    try:
+        cv2.grabCut(crop, crop_labels, None, np.zeros((1, 65)), np.zeros((1, 65)), _ITERATIONS,
+                    cv2.GC_INIT_WITH_MASK)
+    except cv2.error as error:  # too few distinct colours for its GMMs (a flat region)
+        raise InputError(f"GrabCut cannot cut this frame from the box or strokes ({error.err})") from error
     result = np.zeros(labels.shape, bool)
     result[y0:y1, x0:x1] = (crop_labels == cv2.GC_FGD) | (crop_labels == cv2.GC_PR_FGD)
     anchor = keep if keep is not None and keep.any() else result
