@@ -11,13 +11,15 @@ import bpy
 import numpy as np
 
 _handle = None
-_texture_cache = {}  # (path, mtime) -> GPUTexture of the last mask drawn
+_texture_cache = {}  # (path, mtime, opacity) -> GPUTexture of the last mask drawn
+_names = {}  # (clip file path, source) -> the footage's frame names (listing a folder per redraw is slow)
 
 
 def forget(folder):
     """Drop textures of a cache folder after a run rewrote it."""
     for key in [k for k in _texture_cache if Path(k[0]).parent == Path(folder)]:
         del _texture_cache[key]
+    _names.clear()
 
 
 def _texture(path, opacity):
@@ -33,9 +35,10 @@ def _texture(path, opacity):
         rgba = np.zeros(mask.shape + (4,), np.float32)
         rgba[..., 1] = 1.0
         rgba[..., 3] = (mask[::-1] > 127) * opacity  # GPU rows go bottom-up
-        buffer = gpu.types.Buffer('FLOAT', rgba.size, rgba.ravel())
+        buffer = gpu.types.Buffer('FLOAT', rgba.size, rgba.ravel())  # numpy: copied as one block
         texture = gpu.types.GPUTexture((mask.shape[1], mask.shape[0]), format='RGBA32F', data=buffer)
         _texture_cache.clear()
+    _names.clear()
         _texture_cache[key] = texture
     return texture
 
@@ -51,15 +54,19 @@ def _draw():
     settings = clip.contour_mocap_segment
     if not settings.show_overlay or not settings.cache_dir:
         return
+    from ..core.errors import ContourMocapError
     from .segment_bridge import clip_index, clip_source
-    try:
-        source = clip_source(clip)
-    except Exception:  # missing footage: the clip editor shows that itself
-        return
+    key = (clip.filepath, clip.source)
+    if key not in _names:
+        try:
+            _names[key] = clip_source(clip).names
+        except ContourMocapError:  # missing footage: the clip editor shows that itself
+            return
+    names = _names[key]
     index = clip_index(clip, scene.frame_current)
-    if not 0 <= index < len(source):
+    if not 0 <= index < len(names):
         return
-    path = Path(bpy.path.abspath(settings.cache_dir)) / f"{source.names[index]}.png"
+    path = Path(bpy.path.abspath(settings.cache_dir)) / f"{names[index]}.png"
     if not path.is_file():
         return
     texture = _texture(path, settings.overlay_opacity)
@@ -93,3 +100,4 @@ def unregister():
         bpy.types.SpaceClipEditor.draw_handler_remove(_handle, 'WINDOW')
         _handle = None
     _texture_cache.clear()
+    _names.clear()
