@@ -38,7 +38,6 @@ def _texture(path, opacity):
         buffer = gpu.types.Buffer('FLOAT', rgba.size, rgba.ravel())  # numpy: copied as one block
         texture = gpu.types.GPUTexture((mask.shape[1], mask.shape[0]), format='RGBA32F', data=buffer)
         _texture_cache.clear()
-    _names.clear()
         _texture_cache[key] = texture
     return texture
 
