@@ -9,5 +9,6 @@ from . import reference_model
 from . import default_dog
 from . import camera
 from . import segment
+from . import tracking
 
-MODULES = (io_formats, reference_model, default_dog, camera, segment,)
+MODULES = (io_formats, reference_model, default_dog, camera, segment, tracking,)

@@ -1,0 +1,108 @@
+"""Running the tracker over a range of frames, forward or backward, one frame per call.
+
+Blender's modal operator, its background path and the headless commands all drive the same
+TrackRun: `step()` tracks one frame and returns it, so a caller can stop between any two frames
+(Esc) and keep every finished one. Inputs arrive through callables, so frames, masks and cameras
+are streamed, never all held at once.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .paper_tracker import TrackerSettings, start_tracking, track_frame
+
+
+@dataclass
+class TrackedFrame:
+    frame: int
+    basis: np.ndarray      # (J, 4, 4)
+    fit_score: float       # silhouette IoU of the model against the mask
+    components_valid: np.ndarray
+
+
+@dataclass
+class TrackRun:
+    """Track from `start_frame` (whose pose is `start_basis`) over `frames`, in the given order.
+
+    mask_of(frame) -> (H, W) bool; projection_of(frame) -> (3, 4); subject_frame: 4x4 (fixed for
+    the run, as the Subject Plane is).
+    """
+    model: object
+    start_frame: int
+    start_basis: np.ndarray
+    frames: list
+    mask_of: object
+    projection_of: object
+    subject_frame: np.ndarray
+    settings: TrackerSettings = field(default_factory=TrackerSettings)
+    poor_fit: float = 0.6          # frames whose silhouette IoU is below this are flagged
+    _state: object = field(default=None, repr=False)
+    _done: list = field(default_factory=list, repr=False)
+
+    def __post_init__(self):
+        self.frames = list(self.frames)
+
+    def __len__(self):
+        return len(self.frames)
+
+    @property
+    def done(self):
+        return self._done
+
+    @property
+    def finished(self):
+        return len(self._done) == len(self.frames)
+
+    def step(self):
+        """Track the next frame; returns its TrackedFrame."""
+        if self.finished:
+            raise InputError("the track run has no frames left")
+        if self._state is None:
+            mask = self._mask(self.start_frame)
+            self._state = start_tracking(self.model, self.start_basis, mask, self.projection_of(self.start_frame),
+                                         self.subject_frame, self.settings)
+        frame = self.frames[len(self._done)]
+        result = track_frame(self.model, self._state, self._mask(frame), self.projection_of(frame),
+                             self.subject_frame, self.settings)
+        self._state = result.state
+        tracked = TrackedFrame(frame, result.basis, float(result.fit_score), result.component_valid)
+        self._done.append(tracked)
+        return tracked
+
+    def run(self, progress=None, should_stop=None):
+        """Track every remaining frame (or until should_stop() is true); returns the finished ones."""
+        while not self.finished:
+            if should_stop is not None and should_stop():
+                break
+            self.step()
+            if progress is not None:
+                progress(len(self._done), len(self.frames))
+        return self._done
+
+    def flagged(self):
+        """Frames whose fit is poor or where a leg lost its contour: where the artist should look."""
+        return [t.frame for t in self._done if t.fit_score < self.poor_fit or not t.components_valid[2:6].all()]
+
+    def _mask(self, frame):
+        mask = np.asarray(self.mask_of(frame), bool)
+        if not mask.any():
+            raise InputError(f"the subject mask of frame {frame} is empty: the subject is lost there; "
+                             "correct the segmentation or stop tracking before it")
+        return mask
+
+
+def neighbouring_range(frame, artist_frames, first, last, limit=None):
+    """Frames to re-track from a corrected `frame`: forward up to the next artist frame (not
+    included) or `last`, and backward down to the previous one or `first`, each at most `limit`
+    frames. Returns (forward, backward) lists, each in tracking order."""
+    later = [f for f in artist_frames if f > frame]
+    earlier = [f for f in artist_frames if f < frame]
+    stop_forward = min(later) - 1 if later else last
+    stop_backward = max(earlier) + 1 if earlier else first
+    forward = list(range(frame + 1, stop_forward + 1))
+    backward = list(range(frame - 1, stop_backward - 1, -1))
+    if limit is not None:
+        forward, backward = forward[:limit], backward[:limit]
+    return forward, backward

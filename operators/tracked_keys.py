@@ -1,0 +1,130 @@
+"""Pose keys the tracker wrote, told apart from keys the artist set, and written in bulk.
+
+Every key the tracker writes is recorded on the action (per F-curve: frames and the exact values
+Blender stored). A key is the tracker's only while its frame and value still match that record;
+a key the artist inserted, moved or edited (in Pose Mode, the Dope Sheet or the Graph Editor)
+does not match and so counts as the artist's, and no operator overwrites it. The record is plain
+ID-property data, so it survives a .blend opened without the extension.
+"""
+
+import numpy as np
+
+from ..core.rotations import matrix_to_euler, matrix_to_quaternion
+from . import keys
+
+RECORD = "contour_mocap_tracked"
+FIT_SCORE = "contour_mocap_fit"       # keyed custom property: the silhouette IoU of each tracked frame
+ACTION_NAME = "Contour Mocap"
+
+
+def _action(armature):
+    animation = armature.animation_data
+    return animation.action if animation is not None else None
+
+
+def _channelbag(armature):
+    from bpy_extras import anim_utils
+
+    animation = armature.animation_data
+    if animation is None or animation.action is None or animation.action_slot is None:
+        return None
+    return anim_utils.action_get_channelbag_for_slot(animation.action, animation.action_slot)
+
+
+def _curve_keys(curve):
+    points = np.empty(len(curve.keyframe_points) * 2)
+    curve.keyframe_points.foreach_get("co", points)
+    return points.reshape(-1, 2)
+
+
+def artist_frames(armature):
+    """Frames holding any pose key that is not the tracker's unchanged key."""
+    channelbag = _channelbag(armature)
+    if channelbag is None:
+        return set()
+    record = _action(armature).get(RECORD, {})
+    frames = set()
+    for curve in channelbag.fcurves:
+        if not curve.data_path.startswith("pose.bones"):
+            continue
+        keyed = _curve_keys(curve)
+        stored = record.get(f"{curve.data_path}#{curve.array_index}")
+        if stored is None:
+            frames.update(int(round(f)) for f in keyed[:, 0])
+            continue
+        stored = np.asarray(stored, np.float64).reshape(2, -1)
+        mine = set(zip(stored[0].tolist(), stored[1].tolist()))
+        frames.update(int(round(f)) for f, v in keyed if (float(f), float(v)) not in mine)
+    return frames
+
+
+def keyed_frames(armature):
+    channelbag = _channelbag(armature)
+    if channelbag is None:
+        return set()
+    return {int(round(f)) for curve in channelbag.fcurves if curve.data_path.startswith("pose.bones")
+            for f in _curve_keys(curve)[:, 0]}
+
+
+def pose_channels(armature, skeleton, basis):
+    """Per bone: (data_path, values (F, n)) for rotation, plus location for bones that translate,
+    from basis (F, J, 4, 4), in each pose bone's rotation mode, continuous over time."""
+    channels = []
+    for j, name in enumerate(skeleton.names):
+        pose_bone = armature.pose.bones[name]
+        linear = basis[:, j, :3, :3]
+        rotation = linear / np.linalg.norm(linear, axis=1, keepdims=True)
+        prefix = f'pose.bones["{name}"]'
+        if pose_bone.rotation_mode == "QUATERNION":
+            quaternions = matrix_to_quaternion(rotation)
+            flips = np.cumprod(np.where(np.sum(quaternions[1:] * quaternions[:-1], axis=1) < 0, -1.0, 1.0))
+            quaternions[1:] *= flips[:, None]
+            channels.append((j, f"{prefix}.rotation_quaternion", quaternions))
+        elif pose_bone.rotation_mode == "AXIS_ANGLE":
+            continue
+        else:
+            channels.append((j, f"{prefix}.rotation_euler", np.unwrap(matrix_to_euler(rotation, pose_bone.rotation_mode), axis=0)))
+        if not all(pose_bone.lock_location) or pose_bone.parent is None:
+            channels.append((j, f"{prefix}.location", basis[:, j, :3, 3]))
+    return channels
+
+
+def write_tracked(armature, skeleton, frames, basis, scores, moving):
+    """Key `frames` (skipping none: the caller leaves artist frames out) and record the keys.
+
+    moving: (J,) bool, the bones whose pose the run changed; others are not keyed.
+    """
+    channelbag = keys.ensure_channelbag(armature, ACTION_NAME)
+    action = _action(armature)
+    record = dict(action.get(RECORD, {}))
+    frames = np.asarray(frames, np.float64)
+    for bone, path, values in pose_channels(armature, skeleton, basis):
+        if not moving[bone]:
+            continue
+        group = skeleton.names[bone]
+        for axis in range(values.shape[1]):
+            curve = keys.set_curve(channelbag, path, axis, group, frames, values[:, axis])
+            written = _curve_keys(curve)
+            at_frames = written[np.isin(written[:, 0], frames)]
+            key = f"{path}#{axis}"
+            previous = np.asarray(record.get(key, np.zeros(0)), np.float64).reshape(2, -1)
+            keep = ~np.isin(previous[0], frames)
+            merged = np.hstack([previous[:, keep], at_frames.T])
+            record[key] = merged.ravel().tolist()
+    action[RECORD] = record
+    if FIT_SCORE not in armature:
+        armature[FIT_SCORE] = 1.0
+    keys.set_curve(channelbag, f'["{FIT_SCORE}"]', 0, "Contour Mocap", frames, scores)
+
+
+def key_pose(armature, skeleton, frame, basis):
+    """Key one pose as the artist's (rotation, location and scale of every bone; not recorded)."""
+    channelbag = keys.ensure_channelbag(armature, ACTION_NAME)
+    frames = [frame]
+    for bone, path, values in pose_channels(armature, skeleton, basis[None]):
+        for axis in range(values.shape[1]):
+            keys.set_curve(channelbag, path, axis, skeleton.names[bone], frames, values[:, axis])
+    for j, name in enumerate(skeleton.names):
+        scale = np.linalg.norm(basis[j, :3, :3], axis=0)
+        for axis in range(3):
+            keys.set_curve(channelbag, f'pose.bones["{name}"].scale', axis, name, frames, [scale[axis]])
