@@ -103,3 +103,36 @@ def test_correction_without_strokes_is_reported(blender, clip):
     bpy.context.scene.frame_set(clip.frame_start + 1)
     with pytest.raises(RuntimeError, match="no strokes"):
         bpy.ops.contour_mocap.segment(correct=True)
+
+
+def test_mask_datablock_raster_matches_blenders_own_render(blender, tmp_path):
+    """Blender is the oracle for Mask coordinates: its compositor renders the Mask datablock at
+    the clip's size, and the operator's rasterization must cover the same pixels."""
+    bpy = blender
+    from contour_mocap.operators.segment_bridge import rasterize_mask
+
+    width, height = 854, 480
+    mask = _mask_from_truth(bpy, width, height)
+    for spline in mask.layers[0].splines:
+        for point in spline.points:
+            point.handle_left_type = point.handle_right_type = 'VECTOR'
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    scene.render.engine = 'BLENDER_WORKBENCH'
+    scene.render.use_compositing = True
+    tree = bpy.data.node_groups.new("Mask Render", 'CompositorNodeTree')
+    tree.interface.new_socket("Image", in_out='OUTPUT', socket_type='NodeSocketColor')
+    node = tree.nodes.new('CompositorNodeMask')
+    node.mask = mask
+    tree.links.new(node.outputs[0], tree.nodes.new('NodeGroupOutput').inputs[0])
+    scene.compositing_node_group = tree
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    scene.render.filepath = str(tmp_path / "mask.png")
+    bpy.ops.render.render(write_still=True)
+    rendered = cv2.imread(str(tmp_path / "mask.png"), cv2.IMREAD_GRAYSCALE) > 127
+    ours = rasterize_mask(mask, (width, height))
+    assert _jaccard(ours, rendered) > 0.97
+    assert _jaccard(ours, _truth("00000")) > 0.95
