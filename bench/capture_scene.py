@@ -9,6 +9,7 @@ artist lining the plane up by eye); 'known' keys the dataset's own camera, which
 or imported camera gives.
 """
 
+import time
 from pathlib import Path
 
 import bpy
@@ -97,8 +98,9 @@ def mask_datablock(mask, size, name="Subject"):
     return datablock
 
 
-def build(dataset_dir, blend_path, *, camera="known", reference="default_dog"):
-    """Build and save the capture scene; returns the reference armature object."""
+def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", segment_from=None):
+    """Build and save the capture scene, segmented from the ground-truth mask of frame
+    `segment_from` (default: the initial frame); returns (armature, segmentation seconds)."""
     dataset = Dataset.open(dataset_dir)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     if not hasattr(bpy.types, "CONTOUR_MOCAP_OT_fit_initial_pose"):
@@ -124,11 +126,14 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog"):
     armature = context.active_object
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
 
+    first = dataset.initial_frame if segment_from is None else segment_from
     settings = clip.contour_mocap_segment
     settings.init_source = "MASK"
-    settings.mask = mask_datablock(dataset.read_mask(dataset.initial_frame), dataset.size)
-    settings.frame_start = dataset.initial_frame + 1
+    settings.mask = mask_datablock(dataset.read_mask(first), dataset.size)
+    settings.frame_start = first + 1
+    started = time.perf_counter()
     _ok(bpy.ops.contour_mocap.segment(), "Segment Subject")
+    seconds = time.perf_counter() - started
     scene.frame_set(dataset.initial_frame + 1)
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
-    return armature
+    return armature, seconds

@@ -10,8 +10,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import paper_tracker
 from .errors import InputError
-from .paper_tracker import TrackerSettings, start_tracking, track_frame
+
+# Trackers with the same two entry points: start_tracking(model, basis, mask, P, subject_frame,
+# settings) -> state and track_frame(model, state, mask, P, subject_frame, settings) -> result.
+SOLVERS = {"paper": paper_tracker}
 
 
 @dataclass
@@ -36,13 +40,19 @@ class TrackRun:
     mask_of: object
     projection_of: object
     subject_frame: np.ndarray
-    settings: TrackerSettings = field(default_factory=TrackerSettings)
+    solver: str = "paper"
+    settings: object = None        # the solver's settings; None takes its defaults
     poor_fit: float = 0.6          # frames whose silhouette IoU is below this are flagged
     _state: object = field(default=None, repr=False)
     _done: list = field(default_factory=list, repr=False)
 
     def __post_init__(self):
         self.frames = list(self.frames)
+        if self.solver not in SOLVERS:
+            raise InputError(f"unknown tracker {self.solver!r}; choose one of {', '.join(SOLVERS)}")
+        self._tracker = SOLVERS[self.solver]
+        if self.settings is None:
+            self.settings = self._tracker.TrackerSettings()
 
     def __len__(self):
         return len(self.frames)
@@ -61,10 +71,10 @@ class TrackRun:
             raise InputError("the track run has no frames left")
         if self._state is None:
             mask = self._mask(self.start_frame)
-            self._state = start_tracking(self.model, self.start_basis, mask, self.projection_of(self.start_frame),
+            self._state = self._tracker.start_tracking(self.model, self.start_basis, mask, self.projection_of(self.start_frame),
                                          self.subject_frame, self.settings)
         frame = self.frames[len(self._done)]
-        result = track_frame(self.model, self._state, self._mask(frame), self.projection_of(frame),
+        result = self._tracker.track_frame(self.model, self._state, self._mask(frame), self.projection_of(frame),
                              self.subject_frame, self.settings)
         self._state = result.state
         tracked = TrackedFrame(frame, result.basis, float(result.fit_score), result.component_valid)

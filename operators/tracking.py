@@ -11,16 +11,22 @@ import time
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, FloatProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 from mathutils import Matrix
 
 from ..core.errors import ContourMocapError, InputError
 from ..core.fit import FitSettings, Pin, fit_initial_pose
-from ..core.track_run import TrackRun, neighbouring_range
+from ..core.track_run import SOLVERS, TrackRun, neighbouring_range
 from . import capture as capture_module
 from . import rig_bridge, tracked_keys
 
 _TICK_SECONDS = 0.1
+_SOLVER_ITEMS = [(name, name.title(), (module.__doc__ or name).strip().splitlines()[0]) for name, module in SOLVERS.items()]
+
+
+def _solver_property():
+    return EnumProperty(name="Tracker", items=_SOLVER_ITEMS, default=_SOLVER_ITEMS[0][0],
+                        description="Which tracker follows the subject from frame to frame")
 
 
 def _clip_frames(clip):
@@ -251,6 +257,7 @@ class CONTOUR_MOCAP_OT_track_forward(_TrackingOperator, bpy.types.Operator):
 
     frame_count: IntProperty(name="Frames", default=0, min=0,
                              description="How many frames to track (0: to the end of the clip)")
+    solver: _solver_property()
 
     @classmethod
     def poll(cls, context):
@@ -268,7 +275,7 @@ class CONTOUR_MOCAP_OT_track_forward(_TrackingOperator, bpy.types.Operator):
         skeleton = capture.model.skeleton
         basis = current_basis(context, capture.armature, skeleton, start)
         return [TrackRun(capture.model, start, basis, range(start + 1, end + 1), capture.mask, capture.projection,
-                         capture.subject_frame)]
+                         capture.subject_frame, self.solver)]
 
 
 class CONTOUR_MOCAP_OT_propagate_correction(_TrackingOperator, bpy.types.Operator):
@@ -280,6 +287,7 @@ class CONTOUR_MOCAP_OT_propagate_correction(_TrackingOperator, bpy.types.Operato
 
     frame_count: IntProperty(name="Frames", default=0, min=0,
                              description="At most this many frames each way (0: up to the neighbouring corrections)")
+    solver: _solver_property()
 
     @classmethod
     def poll(cls, context):
@@ -294,7 +302,8 @@ class CONTOUR_MOCAP_OT_propagate_correction(_TrackingOperator, bpy.types.Operato
         forward, backward = neighbouring_range(frame, artist, first, last, self.frame_count or None)
         skeleton = capture.model.skeleton
         basis = current_basis(context, capture.armature, skeleton, frame)
-        return [TrackRun(capture.model, frame, basis, frames, capture.mask, capture.projection, capture.subject_frame)
+        return [TrackRun(capture.model, frame, basis, frames, capture.mask, capture.projection, capture.subject_frame,
+                         self.solver)
                 for frames in (forward, backward) if frames]
 
 

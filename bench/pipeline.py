@@ -1,0 +1,109 @@
+"""The whole pipeline on one benchmark dataset, run as an artist would run it in Blender.
+
+Capture scene through the operators (bench/capture_scene.py), Segment Subject from the first
+mask, Fit Initial Pose on the initial frame with the annotated joints as pins (the artist's
+initial fit, simulated), Track Forward to the end; then the keyed armature is read back frame by
+frame and projected, so what is scored is what the artist would get. The return shape is
+docs/benchmarks.md's "What bench.pipeline.run receives and returns".
+"""
+
+import tempfile
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from contour_mocap.core.errors import InputError
+from contour_mocap.core.fit import joints_of, silhouette_of
+from contour_mocap.core.metrics import in_plane_angles
+from contour_mocap.core.skeleton import forward_kinematics
+from contour_mocap.core.track_run import SOLVERS as TRACKERS
+
+from . import capture_scene
+from .datasets.contract import Dataset
+
+SOLVERS = list(TRACKERS)
+
+
+def _pin_tracks(clip, frame, targets, pixels, visible):
+    """Clip tracks named after bones at the annotated joints of `frame` (Fit Initial Pose reads
+    them as pins)."""
+    width, height = clip.size
+    for k, (name, (bone, end)) in enumerate(targets.items()):
+        if not visible[k]:
+            continue
+        x, y = pixels[k]
+        track = clip.tracking.tracks.new(name=bone if end == "head" else f"{bone} tail", frame=frame)
+        track.markers.insert_frame(frame, co=(x / width, 1.0 - y / height))
+
+
+def run(dataset_dir, reference, options):
+    """Run segmentation, fit and tracking on the dataset; returns predictions per frame."""
+    from contour_mocap.operators import capture as capture_module
+    from contour_mocap.operators import rig_bridge
+
+    dataset = Dataset.open(dataset_dir)
+    solver = options.get("solver") or SOLVERS[0]
+    work = Path(tempfile.mkdtemp(prefix="contour_mocap_bench_"))
+    segment_from = 0 if dataset.meta["name"].startswith("davis") else dataset.initial_frame
+    armature, segmentation_seconds = capture_scene.build(
+        dataset_dir, work / "scene.blend", camera=options.get("camera", "known"), reference=reference,
+        segment_from=segment_from)
+    context = bpy.context
+    scene = context.scene
+    clip = scene.active_clip
+    initial = dataset.initial_frame
+    count = len(dataset) if not options.get("frames") else min(len(dataset), initial + 1 + int(options["frames"]))
+
+    names = list(options.get("joint_targets", {}))
+    targets = {name: tuple(options["joint_targets"][name]) for name in names}
+    all_pixels, all_visible = dataset.joints_2d()
+    order = [dataset.joint_names.index(name) for name in names]
+    scene.frame_set(initial + 1)
+    _pin_tracks(clip, initial + 1, targets, all_pixels[initial][order], all_visible[initial][order])
+    context.view_layer.objects.active = armature
+    started = time.perf_counter()
+    if bpy.ops.contour_mocap.fit_initial_pose() != {"FINISHED"}:
+        raise InputError("Fit Initial Pose failed on the initial frame")
+    fit_seconds = time.perf_counter() - started
+    started = time.perf_counter()
+    scene.frame_set(initial + 1)
+    if count > initial + 1 and bpy.ops.contour_mocap.track_forward(frame_count=count - initial - 1, solver=solver) != {"FINISHED"}:
+        raise InputError("Track Forward failed")
+    tracking_seconds = time.perf_counter() - started
+
+    capture = capture_module.gather(context)
+    model = capture.model
+    skeleton = model.skeleton
+    subject = capture.subject_frame
+    frames = list(range(count))
+    segmentation = [capture.mask(f + 1) for f in frames]
+    model_masks, joints, angles = [], {name: np.full((count, 2), np.nan) for name in names}, {n: np.full(count, np.nan) for n in skeleton.names}
+    bone_index = {name: skeleton.index(bone) for name, (bone, _) in targets.items()}
+    for f in frames:
+        if f < initial:
+            model_masks.append(None)
+            continue
+        scene.frame_set(f + 1)
+        world = forward_kinematics(skeleton, rig_bridge.pose_basis(capture.armature, skeleton), root=model.armature_matrix)
+        P = capture.projection(f + 1)
+        model_masks.append(silhouette_of(model, world, P, segmentation[f].shape))
+        heads, tails = joints_of(model, world, P)
+        for name, (bone, end) in targets.items():
+            joints[name][f] = (heads if end == "head" else tails)[bone_index[name]]
+        world_heads = world[:, :3, 3]
+        world_tails = world_heads + world[:, :3, 1] * skeleton.lengths[:, None]
+        bone_angles, _ = in_plane_angles(world_heads, world_tails, subject)
+        for j, name in enumerate(skeleton.names):
+            angles[name][f] = bone_angles[j]
+    return {
+        "frames": frames,
+        "segmentation_keys": [segment_from],
+        "segmentation_masks": segmentation,
+        "model_masks": model_masks,
+        "joints_2d": joints,
+        "angles": angles,
+        "timings": {"segmentation_seconds": segmentation_seconds, "tracking_seconds": tracking_seconds,
+                    "fit_seconds": fit_seconds, "solver": solver},
+    }

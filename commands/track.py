@@ -1,0 +1,38 @@
+"""`track` and `propagate`: Track Forward and Propagate Correction on a .blend, headless (the
+same operators as the buttons). The last line printed is a JSON summary with the flagged frames."""
+
+from ..core.errors import InputError
+from ..core.track_run import SOLVERS
+from .blend_session import add_blend_arguments, finish, open_blend, run_operator
+
+NAME = "track"
+HELP = "track the reference model forward from a frame, keying every frame (Track Forward)"
+
+
+def add_arguments(parser):
+    add_blend_arguments(parser)
+    parser.add_argument("--start", type=int, help="the frame whose pose tracking starts from (default: current)")
+    parser.add_argument("--end", type=int, help="the last frame to track (default: the clip's end)")
+    parser.add_argument("--solver", choices=sorted(SOLVERS), default="paper", help="the tracker")
+
+
+def _summary(context, operation):
+    from ..operators.tracking import flagged_frames
+
+    return {"command": operation, "frame": context.scene.frame_current, "flagged": flagged_frames(context.scene)}
+
+
+def run(args):
+    import bpy
+
+    context = open_blend(args)
+    scene = context.scene
+    if args.start is not None:
+        scene.frame_set(args.start)
+    count = 0
+    if args.end is not None:
+        count = args.end - scene.frame_current
+        if count < 1:
+            raise InputError(f"--end {args.end} is not after the start frame {scene.frame_current}")
+    run_operator(bpy.ops.contour_mocap.track_forward, frame_count=count, solver=args.solver)
+    return finish(args, _summary(context, NAME))
