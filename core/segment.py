@@ -3,8 +3,9 @@
 Each frame starts from the previous frame's mask moved along the optical flow (segment_flow).
 That moved mask becomes GrabCut's trimap: sure subject well inside (where the key frames'
 colours agree), sure background well outside, probable in a band around the edge. GrabCut runs
-on a crop around the subject at a working scale, with the subject's colour model frozen to the
-one learned on key frames (segment_colour) and the background's learned from the frame itself.
+on a crop around the subject at a working scale, on an image of features that carry the key
+frames' colour histogram, with the subject's colour model frozen to the one learned on key
+frames (segment_colour) and the background's learned from the frame's sure background.
 The cut is cleaned (specks, holes, pieces far from the moved mask) and flagged when the subject
 looks lost. Key frames (the first frame, the artist's corrections) replace the cut outright.
 """
@@ -17,10 +18,6 @@ import numpy as np
 from .errors import InputError
 from .segment_colour import ColourModel, fit_gmm
 from .segment_flow import MaskWarper
-
-# GrabCut seeds its GMMs with k-means on OpenCV's global RNG: seeding it before each call makes
-# a frame's cut depend on its inputs only, so re-running from a correction reproduces the rest.
-RNG_SEED = 0x5EED
 
 
 @dataclass(frozen=True)
@@ -128,6 +125,8 @@ def cut(image, prior, colour, settings, speed=0.0):
     sure = labels == cv2.GC_BGD
     if sure.sum() < 64:
         sure = (labels == cv2.GC_BGD) | (labels == cv2.GC_PR_BGD)
+    if sure.sum() < 8:  # the band fills the frame: no background to learn from
+        return None
     features = colour.features(crop)
     background_gmm = fit_gmm(features[sure])
     try:
@@ -303,7 +302,7 @@ class Propagator:
             result = cut(small, prior, self._colour, self.settings, speed)
             if result is None:
                 result = prior
-                reason = "GrabCut could not run on this frame's colours: the moved mask was kept"
+                reason = "GrabCut could not cut this frame: the moved mask was kept"
             anchor = cv2.dilate(prior.astype(np.uint8), _disc(self.settings.work(self.settings.anchor_radius))) > 0
             result = clean(result, anchor, self.settings)
             reason = reason or lost_reason(result, prior, self.work_shape, self._key_area, self.settings)

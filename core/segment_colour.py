@@ -8,7 +8,9 @@ leaked in becomes "subject colour"). The subject's model here is fitted on key f
 import cv2
 import numpy as np
 
-RNG_SEED = 0x5EED  # the same seed as core.segment (GrabCut's k-means)
+# k-means (GrabCut's own and ours) draws on OpenCV's global RNG: seeding it before each fit
+# makes a frame's cut depend on its inputs only, so re-running from a correction reproduces the rest.
+RNG_SEED = 0x5EED
 _BINS = 16  # per BGR channel: 4096 colour bins
 _SHIFT = 4  # 256 / 16
 

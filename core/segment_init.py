@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 
 from .errors import InputError
-from .segment import RNG_SEED, SegmentSettings, check_key_mask, clean
+from .segment import SegmentSettings, check_key_mask, clean
+from .segment_colour import RNG_SEED
 
 _ITERATIONS = 4
 
