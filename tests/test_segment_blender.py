@@ -136,3 +136,69 @@ def test_mask_datablock_raster_matches_blenders_own_render(blender, tmp_path):
     ours = rasterize_mask(mask, (width, height))
     assert _jaccard(ours, rendered) > 0.97
     assert _jaccard(ours, _truth("00000")) > 0.95
+
+
+def _annotation_stroke(bpy, clip, frame, layer_name, points):
+    """An annotation stroke on the clip at `frame` through normalized points (bottom-up 0..1).
+
+    Strokes cannot be created from Python; the annotate operator draws one in a Clip Editor,
+    then its points are placed where the test wants them."""
+    window = bpy.context.window_manager.windows[0]
+    area = max(window.screen.areas, key=lambda a: a.width * a.height)
+    area.type = 'CLIP_EDITOR'
+    space = area.spaces.active
+    space.clip = clip
+    region = next(r for r in area.regions if r.type == 'WINDOW')
+    bpy.context.scene.frame_set(frame)
+    elements = [dict(name="", location=(0, 0, 0), mouse=(10 + i, 10 + i), mouse_event=(10 + i, 10 + i),
+                     is_start=(i == 0), pressure=1.0, size=1.0, time=float(i), x_tilt=0.0, y_tilt=0.0)
+                for i in range(len(points))]
+    with bpy.context.temp_override(window=window, screen=window.screen, area=area, region=region,
+                                   space_data=space, edit_movieclip=clip, scene=bpy.context.scene):
+        assert bpy.ops.gpencil.annotate(mode='DRAW', stroke=elements, wait_for_input=False) == {'FINISHED'}
+    assert len(clip.annotation.layers) == 1  # the operator drew into the clip's one layer
+    layer = clip.annotation.layers[0]
+    layer.info = layer_name
+    stroke = next(f for f in layer.frames if f.frame_number == frame).strokes[-1]
+    assert len(stroke.points) == len(points)
+    for point, (u, v) in zip(stroke.points, points):
+        point.co = (u, v, 0.0)
+
+
+def test_correction_with_keep_strokes_re_propagates_forward_only(blender, clip, tmp_path):
+    bpy = blender
+    settings = clip.contour_mocap_segment
+    width, height = clip.size
+    # A poor start: the first mask is the ground truth shrunk by 20 px.
+    poor = cv2.erode(_truth("00000").astype(np.uint8), np.ones((41, 41), np.uint8)) > 0
+    contours, _ = cv2.findContours(poor.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    mask = bpy.data.masks.new("Poor")
+    spline = mask.layers.new(name="Outline").splines.new()
+    polygon = cv2.approxPolyDP(max(contours, key=cv2.contourArea), 1.0, True)[:, 0].astype(np.float64)
+    spline.points.add(len(polygon) - 1)
+    spline.use_cyclic = True
+    for point, (x, y) in zip(spline.points, polygon):
+        u, v = (x + 0.5) / width, 1.0 - (y + 0.5) / height
+        point.co = point.handle_left = point.handle_right = (u, (v - 0.5) * height / width + 0.5)
+    settings.init_source = 'MASK'
+    settings.mask = mask
+    settings.frame_start, settings.frame_end = clip.frame_start, clip.frame_start + 8
+    assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
+    folder = tmp_path / settings.cache_dir[2:]
+    before = {p.name: p.read_bytes() for p in folder.glob("*.png")}
+    # Keep strokes along the parts of frame 4 (scene frame 5) that the shrunk mask misses.
+    truth = _truth("00004")
+    cached = cv2.imread(str(folder / "00004.png"), cv2.IMREAD_GRAYSCALE) > 127
+    missed = cv2.erode((truth & ~cached).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    ys, xs = np.nonzero(missed)
+    order = np.argsort(xs)[:: max(len(xs) // 40, 1)]
+    dots = [((x + 0.5) / width, 1.0 - (y + 0.5) / height) for x, y in zip(xs[order], ys[order])]
+    for dot in dots:
+        _annotation_stroke(bpy, clip, clip.frame_start + 4, "Keep", [dot])
+    assert bpy.ops.contour_mocap.segment(correct=True) == {'FINISHED'}
+    after = {p.name: p.read_bytes() for p in folder.glob("*.png")}
+    assert all(after[f"{i:05d}.png"] == before[f"{i:05d}.png"] for i in range(4))
+    corrected = cv2.imread(str(folder / "00004.png"), cv2.IMREAD_GRAYSCALE) > 127
+    assert _jaccard(corrected, truth) > _jaccard(cached, truth) + 0.05
+    assert (folder / "keys" / "00004.png").is_file()
+    assert any(after[f"{i:05d}.png"] != before[f"{i:05d}.png"] for i in range(5, 9))
