@@ -3,7 +3,7 @@
 Settings live on the clip (clip.contour_mocap_segment). The first frame starts from a Blender
 Mask datablock, a box, or annotation strokes (layer "Keep", optional "Remove"); a correction
 re-cuts the current frame from its cached mask with those strokes and re-propagates up to the
-next corrected frame. Masks go to a PNG cache beside the .blend (`cache_dir`, relative); a run
+next corrected frame; a full run keeps the corrections inside its range as key frames. Masks go to a PNG cache beside the .blend (`cache_dir`, relative); a run
 stages its files and commits them when it ends, so a failed run overwrites nothing and Esc keeps
 the finished frames. The modal path runs a few frames per timer tick with a progress bar; in
 background mode the same loop runs synchronously.
@@ -134,6 +134,10 @@ def prepare_run(context, clip, correct=False):
     else:
         keys[start] = start_key(clip, settings, source, start, frame)
         earlier = []
+        shape = (clip.size[1], clip.size[0])
+        for name in cache.key_names():  # corrections later in the range stay the artist's
+            if name in names and start < names[name] <= end:
+                keys[names[name]] = cache.read(name, shape, keys=True)
     run = SegmentRun(source, cache, keys, start, end, SegmentSettings(work_scale=settings.work_scale),
                      store_keys=True, earlier_keys=earlier)
     return run, settings, cache

@@ -202,3 +202,6 @@ def test_correction_with_keep_strokes_re_propagates_forward_only(blender, clip, 
     assert _jaccard(corrected, truth) > _jaccard(cached, truth) + 0.05
     assert (folder / "keys" / "00004.png").is_file()
     assert any(after[f"{i:05d}.png"] != before[f"{i:05d}.png"] for i in range(5, 9))
+    # Segmenting the whole range again keeps the correction: it is a key frame now.
+    assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
+    assert (folder / "00004.png").read_bytes() == after["00004.png"]
