@@ -72,8 +72,8 @@ def current_lines(context):
         model = model_for(armature)
         basis = rig_bridge.pose_basis(armature, model.skeleton)
         P = projection_now(scene, context.evaluated_depsgraph_get())
-    except ContourMocapError:
-        _last.update(key=None, lines=None)
+    except ContourMocapError:  # nothing to draw until something changes (no retry per redraw)
+        _last.update(key=(scene.frame_current,), lines=None)
         return None
     width, height = camera_bridge.render_size(scene)
     key = (scene.frame_current, id(model), basis.tobytes(), P.tobytes(), width, height)
@@ -90,8 +90,10 @@ def _draw():
     context = bpy.context
     scene = context.scene
     settings = getattr(scene, "contour_mocap_sidebar", None)
-    if settings is None or not settings.show_model_overlay:
-        return
+    space = context.space_data
+    showing_active_clip = space.view == "CLIP" and space.clip is not None and space.clip == scene.active_clip
+    if settings is None or not settings.show_model_overlay or not showing_active_clip:
+        return  # the overlay is drawn in the frame of the active clip's footage
     lines = current_lines(context)
     if lines is None:
         return
@@ -129,7 +131,9 @@ def _on_depsgraph_update(scene, depsgraph):
             name = update.id.original.name_full
             _mesh_versions[name] = _mesh_versions.get(name, 0) + 1
     _last["stale"] = True
-    _redraw_clip_editors()
+    settings = getattr(scene, "contour_mocap_sidebar", None)
+    if settings is not None and settings.show_model_overlay:
+        _redraw_clip_editors()
 
 
 @persistent
@@ -137,8 +141,16 @@ def _on_frame_change(scene, depsgraph=None):
     _last["stale"] = True
 
 
+def forget(*_args):
+    """Drop every cached model and outline (another file's rig may have the same names)."""
+    _models.clear()
+    _mesh_versions.clear()
+    _last.update(stale=True, key=None, lines=None)
+
+
 _HANDLERS = ((bpy.app.handlers.depsgraph_update_post, _on_depsgraph_update),
-             (bpy.app.handlers.frame_change_post, _on_frame_change))
+             (bpy.app.handlers.frame_change_post, _on_frame_change),
+             (bpy.app.handlers.load_post, persistent(forget)))
 
 
 def register():
@@ -159,6 +171,4 @@ def unregister():
     for handlers, handler in _HANDLERS:
         if handler in handlers:
             handlers.remove(handler)
-    _models.clear()
-    _mesh_versions.clear()
-    _last.update(stale=True, key=None, lines=None)
+    forget()

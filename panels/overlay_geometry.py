@@ -12,7 +12,9 @@ import cv2
 import numpy as np
 
 from ..core.fit import joints_of, silhouette_of
+from ..core.silhouette import bounding_box, project
 from ..core.skeleton import forward_kinematics
+from ..core.skinning import linear_blend_skinning
 
 
 @dataclass
@@ -26,9 +28,14 @@ def overlay_geometry(model, basis, P, shape):
     (J, 4, 4) seen through P (3, 4) on an image of `shape` (H, W). Outline points are the centres
     of the silhouette's boundary pixels (cv2.findContours gives their indices)."""
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
-    mask = silhouette_of(model, world, P, shape)
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    outlines = [c.reshape(-1, 2).astype(np.float64) + 0.5 for c in contours]
+    vertices = linear_blend_skinning(model.rest_vertices, model.skin, world @ model.inverse_rest,
+                                     model.skeleton.deform)
+    box = bounding_box(project(P, vertices)[0], shape)  # rasterizing only the model's box is ~3x faster
+    mask = silhouette_of(model, world, P, shape, box)
+    outlines = []
+    if mask.size:
+        contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        outlines = [c.reshape(-1, 2).astype(np.float64) + (box[0] + 0.5, box[1] + 0.5) for c in contours]
     heads, tails = joints_of(model, world, P)
     deform = np.asarray(model.skeleton.deform, bool)
     bones = np.stack([heads, tails], axis=1)[deform]

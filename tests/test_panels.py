@@ -225,6 +225,9 @@ def test_buttons_that_need_nothing_are_enabled_on_an_empty_scene(ui, op_id):
 # --- the model-contour overlay ----------------------------------------------------------------
 
 def _posed_dog(bpy):
+    from contour_mocap.panels import model_overlay
+
+    model_overlay.forget()  # its load_post handler does this in the UI; none is registered headless
     armature = _capture_scene(bpy)
     for name, angle in (("lhumerus", 0.6), ("rfemur", -0.5), ("upperneck", 0.3), ("tail2", 0.4)):
         bone = armature.pose.bones[name]
@@ -308,6 +311,8 @@ def test_overlay_lines_recomputed_only_when_pose_or_frame_changes(blender):
     bpy = blender
     from contour_mocap.panels import model_overlay
 
+    model_overlay.forget()
+    assert model_overlay.current_lines(bpy.context) is None  # no reference model, no camera
     armature = _posed_dog(bpy)
     first = model_overlay.current_lines(bpy.context)
     outline, bones = first
