@@ -19,6 +19,7 @@ from ..core.camera import blender_lens_and_shift, clip_from_pixels
 from ..core.errors import ContourMocapError, InputError
 from ..core.subject_frame import SubjectFrame, ground_from_points
 from ..core.tracks import read_tracks
+from . import polls
 from .camera_bridge import clip_intrinsics
 
 SUBJECT_PLANE_NAME = "Subject Plane"
@@ -34,11 +35,14 @@ class CONTOUR_MOCAP_PG_camera(bpy.types.PropertyGroup):
                                description="Let the solver refine the focal length; off when it is known")
     focal_length: FloatProperty(name="Focal Length", description="Known or starting focal length",
                                 default=35.0, min=1.0, soft_max=300.0, unit='CAMERA')
-    sensor_width: FloatProperty(name="Sensor Width", default=36.0, min=1.0, soft_max=100.0, unit='CAMERA')
+    sensor_width: FloatProperty(name="Sensor Width", default=36.0, min=1.0, soft_max=100.0, unit='CAMERA',
+                                description="Width of the camera's sensor; with the focal length it fixes the field of view")
     auto_keyframes: BoolProperty(name="Auto Keyframes", default=True,
                                  description="Let Blender choose the two keyframes the solve starts from")
-    keyframe_a: IntProperty(name="Keyframe A", default=1, min=1)
-    keyframe_b: IntProperty(name="Keyframe B", default=30, min=1)
+    keyframe_a: IntProperty(name="Keyframe A", default=1, min=1,
+                            description="First frame the solve starts from (with Auto Keyframes off)")
+    keyframe_b: IntProperty(name="Keyframe B", default=30, min=1,
+                            description="Second frame the solve starts from; pick one with clear parallax from A")
     correlation_min: FloatProperty(name="Correlation", default=0.9, min=0.0, max=1.0,
                                    description="Minimum match of a tracked pattern; lower lets drifting tracks in")
     feature_spacing: IntProperty(name="Feature Spacing", default=60, min=5, subtype='PIXEL',
@@ -456,7 +460,7 @@ class CONTOUR_MOCAP_OT_solve_camera(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and context.scene.active_clip is not None
+        return polls.active_clip(cls, context)
 
     def execute(self, context):
         scene = context.scene
@@ -484,7 +488,7 @@ class CONTOUR_MOCAP_OT_import_tracks(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and context.scene.active_clip is not None
+        return polls.active_clip(cls, context)
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
@@ -546,7 +550,7 @@ class CONTOUR_MOCAP_OT_setup_scene(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and context.scene.active_clip is not None
+        return polls.active_clip(cls, context)
 
     def execute(self, context):
         try:
@@ -567,7 +571,7 @@ class CONTOUR_MOCAP_OT_set_ground_from_tracks(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and context.scene.active_clip is not None
+        return polls.active_clip(cls, context)
 
     def execute(self, context):
         clip = context.scene.active_clip

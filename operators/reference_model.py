@@ -24,8 +24,8 @@ def _choose_mesh(context, armature):
 
 
 class CONTOUR_MOCAP_OT_make_reference_model(bpy.types.Operator):
-    """Set up the active armature and its skinned mesh as the tracker's reference model: body
-    components, locked bones and symmetric pairs are filled in from bone names and the hierarchy"""
+    bl_description = ("Set up the active armature and its skinned mesh as the tracker's reference model: components, "
+                      "locked bones and symmetric pairs are filled in from bone names and the hierarchy")
     bl_idname = "contour_mocap.make_reference_model"
     bl_label = "Make Reference Model"
     bl_options = {"REGISTER", "UNDO"}

@@ -20,7 +20,7 @@ from ..core.segment import SegmentSettings, check_key_mask
 from ..core.segment_cache import MaskCache
 from ..core.segment_init import correct_mask, mask_from_box, mask_from_strokes, rasterize_strokes
 from ..core.segment_run import SegmentRun
-from . import segment_overlay
+from . import polls, segment_overlay
 from .segment_bridge import annotation_strokes, box_pixels, clip_index, clip_source, rasterize_mask
 
 _TICK_SECONDS = 0.1  # segmentation time per modal timer tick; the UI stays responsive
@@ -33,7 +33,8 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
                               options={'PATH_SUPPORTS_BLEND_RELATIVE'},
                               description="Folder of the mask PNGs, relative to the .blend "
                                           "(empty: //<blend name>_masks/<clip name>/)")
-    init_source: EnumProperty(name="Start From", default='MASK', items=(
+    init_source: EnumProperty(name="Start From", default='MASK',
+                              description="What outlines the subject on the start frame", items=(
         ('MASK', "Mask", "A Blender Mask datablock drawn on the start frame"),
         ('BOX', "Box", "A box around the subject"),
         ('STROKES', "Strokes", "Annotation strokes on the subject (Keep layer) and off it (Remove layer)"),
@@ -45,13 +46,15 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
                                  description="Upper-right corner of the box, 0..1 of the frame")
     keep_layer: StringProperty(name="Keep Layer", default="Keep", description="Annotation layer marking the subject")
     remove_layer: StringProperty(name="Remove Layer", default="Remove", description="Annotation layer marking background")
-    stroke_width: IntProperty(name="Stroke Width", default=8, min=1, soft_max=64, subtype='PIXEL')
+    stroke_width: IntProperty(name="Stroke Width", default=8, min=1, soft_max=64, subtype='PIXEL',
+                              description="Width in pixels of the keep/remove annotation strokes when cut into the mask")
     frame_start: IntProperty(name="Start", default=1, description="First frame (the one the start mask is drawn on)")
     frame_end: IntProperty(name="End", default=0, description="Last frame; 0 runs to the end of the clip")
     work_scale: FloatProperty(name="Working Scale", default=SegmentSettings().work_scale, min=0.1, max=1.0,
                               description="Fraction of the frame size GrabCut and the flow run at")
     show_overlay: BoolProperty(name="Show Mask", default=True, description="Draw the cached mask over the footage")
-    overlay_opacity: FloatProperty(name="Opacity", default=0.4, min=0.0, max=1.0, subtype='FACTOR')
+    overlay_opacity: FloatProperty(name="Opacity", default=0.4, min=0.0, max=1.0, subtype='FACTOR',
+                                   description="How strongly the cached mask tints the footage")
     flagged: StringProperty(name="Flagged Frames", default="",
                             description="Frames of the last run where the subject looked lost")
 
@@ -168,7 +171,7 @@ class CONTOUR_MOCAP_OT_segment(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.scene is not None and context.scene.active_clip is not None
+        return polls.active_clip(cls, context)
 
     def _prepare(self, context):
         clip = context.scene.active_clip

@@ -18,7 +18,7 @@ from ..core.errors import ContourMocapError, InputError
 from ..core.fit import FitSettings, Pin, fit_initial_pose
 from ..core.track_run import SOLVERS, TrackRun, neighbouring_range
 from . import capture as capture_module
-from . import rig_bridge, tracked_keys
+from . import polls, rig_bridge, tracked_keys
 
 _TICK_SECONDS = 0.1
 _SOLVER_ITEMS = [(name, name.title(), (module.__doc__ or name).strip().splitlines()[0]) for name, module in SOLVERS.items()]
@@ -39,8 +39,7 @@ def _has_reference(context):
 
 
 def _poll_inputs(cls, context):
-    if context.scene.active_clip is None:
-        cls.poll_message_set("Open the footage as the scene's active movie clip")
+    if not polls.active_clip(cls, context):
         return False
     if not _has_reference(context):
         cls.poll_message_set("Make a reference model first (Make Reference Model or Add Default Dog)")
@@ -77,8 +76,8 @@ def pins_from_tracks(clip, frame, skeleton):
 
 
 class CONTOUR_MOCAP_OT_fit_initial_pose(bpy.types.Operator):
-    """Place, scale and pose the reference model on this frame so its silhouette lies slightly
-    inside the subject's mask; clip tracks named after bones pin those joints"""
+    bl_description = ("Place, scale and pose the reference model on this frame so its silhouette lies slightly inside "
+                      "the subject's mask; clip tracks named after bones pin those joints")
     bl_idname = "contour_mocap.fit_initial_pose"
     bl_label = "Fit Initial Pose"
     bl_options = {"REGISTER", "UNDO"}
@@ -249,8 +248,8 @@ class _TrackingOperator:
 
 
 class CONTOUR_MOCAP_OT_track_forward(_TrackingOperator, bpy.types.Operator):
-    """Track the reference model forward from this frame, keying every tracked frame; stops before
-    the next frame the artist keyed"""
+    bl_description = ("Track the reference model forward from this frame, keying every tracked frame; "
+                      "stops before the next frame the artist keyed")
     bl_idname = "contour_mocap.track_forward"
     bl_label = "Track Forward"
     bl_options = {"REGISTER", "UNDO"}
@@ -279,8 +278,8 @@ class CONTOUR_MOCAP_OT_track_forward(_TrackingOperator, bpy.types.Operator):
 
 
 class CONTOUR_MOCAP_OT_propagate_correction(_TrackingOperator, bpy.types.Operator):
-    """Re-track forward and backward from the pose the artist corrected and keyed on this frame, up
-    to the neighbouring corrected frames; keys the artist set are never changed"""
+    bl_description = ("Re-track forward and backward from the pose the artist corrected and keyed on this frame, up to "
+                      "the neighbouring corrected frames; keys the artist set are never changed")
     bl_idname = "contour_mocap.propagate_correction"
     bl_label = "Propagate Correction"
     bl_options = {"REGISTER", "UNDO"}

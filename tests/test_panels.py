@@ -39,13 +39,9 @@ SHOWN_OPERATORS = {
 NEED_NOTHING = {"contour_mocap.set_fixed_camera", "contour_mocap.add_default_dog", "contour_mocap.import_asf"}
 # Polls without poll_message_set (their modules belong to others): strict xfail, so fixing one
 # fails this test until it is removed from here.
-NO_POLL_MESSAGE = {"contour_mocap.segment", "contour_mocap.solve_camera", "contour_mocap.import_tracks",
-                   "contour_mocap.setup_scene", "contour_mocap.set_ground_from_tracks"}
+NO_POLL_MESSAGE = set()
 # Settings whose property has no description (others' PropertyGroups); no other may lack one.
-NO_DESCRIPTION = {"CONTOUR_MOCAP_PG_camera.sensor_width", "CONTOUR_MOCAP_PG_camera.keyframe_a",
-                  "CONTOUR_MOCAP_PG_camera.keyframe_b", "CONTOUR_MOCAP_PG_segment.stroke_width",
-                  "CONTOUR_MOCAP_PG_segment.overlay_opacity",
-                  "CONTOUR_MOCAP_PG_segment.init_source"}  # its items have descriptions, the enum none
+NO_DESCRIPTION = set()
 
 
 @pytest.fixture
