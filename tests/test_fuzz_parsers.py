@@ -14,7 +14,8 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
 from conftest import data_path
-from contour_mocap.core import amc, asf, obj_mesh, tracks
+from test_wgt import documented_example, glb_skin_weights
+from contour_mocap.core import amc, asf, obj_mesh, tracks, wgt
 from contour_mocap.core.errors import ParseError
 
 EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "1000"))
@@ -137,3 +138,29 @@ OBJ = ["# cube\n"] + [f"v {x} {y} {z}\n" for x in (0, 1) for y in (0, 1) for z i
 @given(st.one_of(mutated(OBJ), st.text(max_size=300)))
 def test_obj_parser_raises_only_parse_errors(text):
     _check(lambda t: obj_mesh.parse_obj(t, "<fuzz>"), text)
+
+
+def _fox_wgt(vertices=80):
+    """The Fox's real glTF skin weights (first vertices) as WGT text."""
+    names, joints, weights = glb_skin_weights(data_path("gltf_fox_khronos", "Fox.glb"))
+    fox = wgt.SkinWeightsFile(joints=names, indices=joints[:vertices], weights=weights[:vertices])
+    return wgt.format_wgt(fox).splitlines(keepends=True)
+
+
+FOX_WGT = _fox_wgt()
+DOC_WGT = documented_example().splitlines(keepends=True)
+FOX_JOINTS = [line.strip().strip('"') for line in FOX_WGT[2:2 + 24]]
+
+
+@FUZZ
+@seed(7)
+@given(st.one_of(mutated(FOX_WGT), mutated(DOC_WGT), st.text(max_size=300)))
+def test_wgt_parser_raises_only_parse_errors(text):
+    _check(lambda t: wgt.parse_wgt(t, "<fuzz>"), text)
+
+
+@FUZZ
+@seed(8)
+@given(mutated(FOX_WGT))
+def test_wgt_parser_against_a_mesh_raises_only_parse_errors(text):
+    _check(lambda t: wgt.parse_wgt(t, "<fuzz>", joints=FOX_JOINTS, vertex_count=80), text)
