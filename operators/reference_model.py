@@ -42,7 +42,8 @@ class CONTOUR_MOCAP_OT_make_reference_model(bpy.types.Operator):
         armature = context.active_object
         mesh = _choose_mesh(context, armature)
         if mesh is None:
-            self.report({"ERROR"}, f"No mesh is skinned to {armature.name!r}: add an Armature modifier targeting it")
+            self.report({"ERROR"}, f"No mesh is skinned to {armature.name!r}: add an Armature modifier targeting it "
+                                  "and weight the mesh to its bones (vertex groups named after them)")
             return {"CANCELLED"}
         try:
             skeleton, vertices, triangles, skin = rig_bridge.rig_arrays(armature, mesh)
