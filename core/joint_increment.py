@@ -1,0 +1,152 @@
+"""A whole-body pose increment: every free bone turned about a world axis through its head at once,
+plus a rigid motion of the whole model, and the exact image-space derivative of skinned points
+with respect to each of those freedoms.
+
+The silhouette tracker's parameters are such increments from the current pose. A rotation of
+bone k by dθ about the world unit axis u through its head h_k moves every point p skinned to a
+bone of k's subtree by dθ * u x (p - h_k); a skinned point is a weighted sum of its bones'
+transforms, so its derivative is the weighted sum over the bones in k's subtree. Applying an
+increment composes it onto the Blender basis (basis @ local rotation), so unmoved bones stay
+bit-identical, as in PoseState; followers (IK paw bones) move rigidly with their tracker parent.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .pose_state import axis_angle_matrix
+from .rotations import matrix_to_euler
+from .skeleton import forward_kinematics
+
+
+@dataclass(frozen=True)
+class Freedoms:
+    """The increment's layout: rotations (bone, axis column of the subject frame), then root
+    translation along subject x and y, then optional root yaw about subject y."""
+
+    bones: np.ndarray        # (R,) bone per rotation
+    axes: np.ndarray         # (R,) 0, 1, 2: subject x, y or z
+    translate: bool = True
+    yaw: bool = False
+
+    @property
+    def size(self):
+        return len(self.bones) + 2 * self.translate + self.yaw
+
+
+def local_axis_rotations(world, bones, axes_world, angles):
+    """(R, 4, 4) local rotations: turning bone b's frame by `angle` about world axis a."""
+    frames = world[bones, :3, :3]
+    frames = frames / np.linalg.norm(frames, axis=1, keepdims=True)
+    local_axes = np.einsum("rji,rj->ri", frames, axes_world)
+    out = np.tile(np.eye(4), (len(bones), 1, 1))
+    for row, (axis, angle) in enumerate(zip(local_axes, angles)):
+        if angle:
+            out[row, :3, :3] = axis_angle_matrix(axis / np.linalg.norm(axis), angle)
+    return out
+
+
+def apply_increment(model, basis, world, freedoms, delta, subject_axes):
+    """The pose (basis, world) after `delta` (freedoms.size,) from (basis, world)."""
+    old_basis, basis = basis, basis.copy()
+    count = len(freedoms.bones)
+    rotations = delta[:count]
+    moved = rotations != 0
+    if moved.any():
+        bones = freedoms.bones[moved]
+        local = local_axis_rotations(world, bones, subject_axes[:, freedoms.axes[moved]].T, rotations[moved])
+        for bone, rotation in zip(bones, local):
+            basis[bone] = basis[bone] @ rotation
+    rigid = np.eye(4)
+    index = count
+    if freedoms.translate:
+        rigid[:3, 3] = subject_axes[:, 0] * delta[index] + subject_axes[:, 1] * delta[index + 1]
+        index += 2
+    if freedoms.yaw and delta[index]:
+        head = world[model.root_frames[0], :3, 3]
+        turn = np.eye(4)
+        turn[:3, :3] = axis_angle_matrix(subject_axes[:, 1], delta[index])
+        turn[:3, 3] = head - turn[:3, :3] @ head
+        rigid = rigid @ turn
+    return _with_followers(model, old_basis, basis, world, rigid)
+
+
+def _with_followers(model, old_basis, basis, old_world, rigid):
+    """Forward kinematics of the new basis with the world motion `rigid` applied above every
+    Blender root; followers are carried by their tracker parent's motion (keeping any rotation
+    of their own in `basis`)."""
+    roots = model.root_frames
+    slot = {int(r): k for k, r in enumerate(roots)}
+    follower = np.zeros(len(basis), bool)
+    follower[model.followers] = True
+    if not np.array_equal(rigid, np.eye(4)):
+        for k, root in enumerate(roots):
+            if not follower[root]:
+                inverse = model.inverse_root_rest[k]
+                basis[root] = inverse @ rigid @ np.linalg.inv(inverse) @ basis[root]
+    world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
+    if len(model.followers):
+        for f in model.followers:
+            parent = model.parents[f]
+            motion = world[parent] @ np.linalg.inv(old_world[parent])
+            own = np.linalg.inv(old_basis[f]) @ basis[f]
+            basis[f] = model.inverse_root_rest[slot[int(f)]] @ motion @ old_world[f] @ own
+        world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
+    return basis, world
+
+
+def point_jacobian(model, world, freedoms, subject_axes, points, joints, coefficients, P):
+    """(n, 2, N) derivative of the pixels of skinned points.
+
+    points: (n, M, 3) each point's per-influence skinned position times its coefficient (the
+    skin weight times the edge interpolation), joints (n, M) the influence bones, coefficients
+    (n, M); their sums over M are the points' world positions. P: (3, 4) projection.
+    """
+    position = points.sum(axis=1)                                      # (n, 3)
+    columns = []
+    if len(freedoms.bones):
+        inside = model.subtree[freedoms.bones][:, joints]               # (R, n, M)
+        mass = np.einsum("rnm,nm->nr", inside, coefficients)            # (n, R)
+        first = np.einsum("rnm,nmi->nri", inside, points)              # (n, R, 3)
+        heads = world[freedoms.bones, :3, 3]                            # (R, 3)
+        arm = first - mass[:, :, None] * heads[None]
+        axes = subject_axes[:, freedoms.axes].T                         # (R, 3)
+        columns.append(np.cross(np.broadcast_to(axes, arm.shape), arm))
+    n = len(position)
+    if freedoms.translate:
+        columns.append(np.broadcast_to(subject_axes[:, :2].T, (n, 2, 3)))
+    if freedoms.yaw:
+        head = world[model.root_frames[0], :3, 3]
+        columns.append(np.cross(subject_axes[:, 1], position - head)[:, None])
+    velocity = np.concatenate(columns, axis=1)                          # (n, N, 3)
+    homogeneous = position @ P[:, :3].T + P[:, 3]
+    w = homogeneous[:, 2]
+    rate = velocity @ P[:, :3].T                                        # (n, N, 3)
+    jac = (rate[:, :, :2] * w[:, None, None] - homogeneous[:, None, :2] * rate[:, :, 2:]) / (w ** 2)[:, None, None]
+    return np.transpose(jac, (0, 2, 1))
+
+
+def limit_violations(model, basis, start_basis, bones):
+    """(len(bones),) True where a bone's rotation breaks its joint limits or a locked axis
+    (a limit already broken at the start may only be approached, as in PoseState)."""
+    skeleton = model.skeleton
+    bad = np.zeros(len(bones), bool)
+    for row, bone in enumerate(bones):
+        free = skeleton.free_axes[bone]
+        low, high = skeleton.limits[bone, :, 0], skeleton.limits[bone, :, 1]
+        if free.all() and not (np.isfinite(low).any() or np.isfinite(high).any()):
+            continue
+        order = skeleton.euler_orders[bone]
+        before = matrix_to_euler(_unit(start_basis[bone, :3, :3]), order)
+        after = matrix_to_euler(_unit(basis[bone, :3, :3]), order)
+        if np.any(np.abs(after - before)[~free] > 1e-9):
+            bad[row] = True
+            continue
+        excess_before = np.maximum(low - before, 0) + np.maximum(before - high, 0)
+        excess_after = np.maximum(low - after, 0) + np.maximum(after - high, 0)
+        bad[row] = bool(np.any(excess_after > excess_before + 1e-12))
+    return bad
+
+
+def _unit(rotation):
+    return rotation / np.linalg.norm(rotation, axis=0)

@@ -1,0 +1,427 @@
+"""A second tracker: all joints of a frame fitted together to the subject's silhouette.
+
+Where the paper's tracker steps one bone at a time to keep contour differences as they were,
+this one solves for every free bone's rotation about the subject frame's z axis and the root's
+x/y translation at once, by Levenberg-Marquardt on
+
+    E = mean_c rho(sdf(c)) + w_s * mean_s rho(|c*(s) - s|) + 1/2 sum_i (x_i / sigma_i)^2
+
+c: the model's outline points (snapped onto mesh edges, moved exactly by skinning); sdf: the
+subject mask's signed distance to its outline; s: samples of the subject's outline, c*(s) the
+model outline point nearest s; rho: Huber, residuals beyond `outlier_px` dropped (occluders,
+segmentation blobs); x: the frame's motion away from a constant-velocity prediction (the
+temporal prior: smooth, yet without lag, since the prior is centred on the predicted motion
+rather than on the previous pose). Jacobians are analytic (core.joint_increment).
+
+Hard constraints: locked bones are no freedoms at all; a step that breaks a joint limit is
+halved for the offending bones until it holds (or dropped). Legs of a left/right pair that
+overlap in the image are re-fitted from the swapped hypothesis (their joint angles exchanged)
+and the better fit is kept; how close the two came lowers the frame's confidence. Optional
+freedoms: root yaw (about subject y) and leg abduction (about subject x), both off by default;
+the tail is tracked unless `track_tail` is off.
+
+Same entry points as core.paper_tracker: start_tracking(...) -> state, track_frame(...) ->
+result with .basis, .fit_score, .component_valid, .state, plus .confidence and .flagged.
+The fit runs at `scale` of the image resolution (the fields and outlines are small there).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .components import COMPONENT_NAMES, LEFT_FORELEG, LEFT_HIND_LEG, RIGHT_FORELEG, RIGHT_HIND_LEG, TAIL
+from .errors import InputError
+from .joint_increment import Freedoms, apply_increment, limit_violations, point_jacobian
+from .metrics import silhouette_iou
+from .silhouette import model_contour, project
+from .skeleton import forward_kinematics
+from .subject_field import subject_field
+
+LEG_PAIRS = ((LEFT_FORELEG, RIGHT_FORELEG), (LEFT_HIND_LEG, RIGHT_HIND_LEG))
+
+
+@dataclass(frozen=True)
+class SilhouetteTrackerSettings:
+    """Every constant of the tracker. Pixels are working pixels (image pixels x `scale`)."""
+
+    scale: float = 0.5                  # resolution the fit works at
+    iterations: int = 8                 # Levenberg-Marquardt evaluations per frame
+    tolerance: float = 1e-3             # stop when an accepted step gains less than this share
+    robust_px: float = 1.5              # Huber scale of the contour residuals
+    outlier_px: float = 20.0            # residuals beyond this are dropped
+    subject_weight: float = 1.0         # subject-to-model term against model-to-subject
+    outline_step: int = 3               # every n-th subject outline pixel is sampled
+    contour_stride: int = 3             # every n-th model outline point is fitted
+    prior_deg: float = 8.0              # sigma of a bone's rotation away from the prediction
+    prior_px: float = 6.0               # sigma of the root's motion away from the prediction
+    velocity_share: float = 0.7         # share of the last frame's motion predicted again
+    damping: float = 1e-2               # initial Levenberg-Marquardt lambda
+    max_step_deg: float = 25.0          # largest rotation of one bone in one step
+    track_tail: bool = True             # the paper leaves the tail out; here it is tracked
+    root_yaw: bool = False              # out of plane: turn about subject y
+    leg_abduction: bool = False         # out of plane: legs swing about subject x
+    swap_test: bool = True              # refit overlapping leg pairs from the swapped hypothesis
+    swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
+    swap_margin: float = 0.05           # the swap wins only if it costs this share less
+    swap_iterations: int = 4
+    min_confidence: float = 0.5         # frames below are flagged
+
+    def __post_init__(self):
+        if not 0 < self.scale <= 1:
+            raise InputError("the tracker scale must be in (0, 1]")
+        if self.iterations < 1 or self.prior_deg <= 0 or self.prior_px <= 0:
+            raise InputError("the tracker needs at least one iteration and positive prior widths")
+
+
+@dataclass
+class SilhouetteState:
+    """What one frame hands to the next: the pose and the motion of the last frame."""
+
+    basis: np.ndarray
+    velocity: np.ndarray      # (N,) last frame's increment in the freedoms' layout
+
+
+@dataclass
+class SilhouetteResult:
+    basis: np.ndarray              # (J, 4, 4) Blender pose basis
+    errors: np.ndarray             # (7,) mean |contour residual| per component, working px (NaN: none)
+    fit_score: float               # silhouette IoU against the mask (at the working scale)
+    component_valid: np.ndarray    # (7,) bool: the component has outline points fitting the subject
+    counts: dict = field(default_factory=dict)
+    confidence: float = 1.0        # 0..1 from IoU, residual and swap ambiguity
+    flagged: bool = False          # confidence below settings.min_confidence
+    swapped: tuple = ()            # leg pairs whose swapped hypothesis won
+    velocity: np.ndarray = None
+
+    @property
+    def state(self):
+        return SilhouetteState(self.basis, self.velocity)
+
+
+def freedoms_of(model, settings):
+    """The free rotations: every non-locked bone of a component about subject z (the tail only
+    when tracked), plus the legs' top bones about subject x when abduction is on."""
+    locked = model.skeleton.locked.astype(bool)
+    free = (model.components >= 0) & ~locked
+    if not settings.track_tail:
+        free &= model.components != TAIL
+    bones = np.flatnonzero(free)
+    axes = np.full(len(bones), 2)
+    if settings.leg_abduction:
+        tops = []
+        for component in (LEFT_FORELEG, RIGHT_FORELEG, LEFT_HIND_LEG, RIGHT_HIND_LEG):
+            members = np.flatnonzero((model.components == component) & ~locked)
+            if len(members):
+                tops.append(members[np.argmin(model.depth[members])])
+        bones = np.concatenate([bones, tops]).astype(np.int64)
+        axes = np.concatenate([axes, np.zeros(len(tops), np.int64)])
+    return Freedoms(bones, axes, True, settings.root_yaw)
+
+
+def _matrix(value):
+    matrix = getattr(value, "matrix", value)
+    matrix = getattr(matrix, "projection", matrix)
+    return np.asarray(matrix, np.float64)
+
+
+class _Linearization:
+    """Residuals and normal equations of the data term at one pose."""
+
+    def __init__(self, fit, basis, world):
+        self.basis, self.world = basis, world
+        model, settings, field_ = fit.model, fit.settings, fit.field
+        skinning = world @ model.inverse_rest
+        blended = np.einsum("vk,vkij->vij", model.weights, skinning[model.skin.joints, :3, :])
+        vertices = np.einsum("vij,vj->vi", blended[:, :, :3], model.rest_vertices) + blended[:, :, 3]
+        pixels, depth = project(fit.P, vertices)
+        contour = model_contour(pixels, depth, model.triangles, model.edges, model.edge_faces, model.open_edge,
+                                field_.mask.shape, snap_radius=1, edge_sample=0.5)
+        self.model_mask, self.box = contour.mask, contour.box
+        bones = model.edge_bone[contour.edge]
+        keep = bones >= 0
+        keep[keep] = model.components[bones[keep]] >= 0
+        keep[np.arange(len(keep)) % settings.contour_stride != 0] = False
+        edge, t, bones = contour.edge[keep], contour.t[keep], bones[keep]
+        self.component = model.components[bones]
+        self.tracked = fit.tracked_component[self.component]
+        ends = model.edges[edge]                                            # (n, 2)
+        joints = model.skin.joints[ends].reshape(len(edge), -1)             # (n, 2K)
+        share = np.stack([1 - t, t], axis=1)[:, :, None]
+        coefficients = (model.weights[ends] * share).reshape(len(edge), -1)
+        rest = model.rest_vertices[ends]                                    # (n, 2, 3)
+        K = model.skin.joints.shape[1]
+        rest = np.repeat(rest, K, axis=1)                                   # (n, 2K, 3)
+        moved = np.einsum("nmij,nmj->nmi", skinning[joints, :3, :3], rest) + skinning[joints, :3, 3]
+        points = moved * coefficients[:, :, None]
+        xy, _ = project(fit.P, points.sum(axis=1))
+        self.xy = xy
+        self.jacobian = point_jacobian(model, world, fit.freedoms, fit.axes, points, joints, coefficients, fit.P)
+        self._residuals(fit)
+
+    def _residuals(self, fit):
+        settings = fit.settings
+        sdf, grad = fit.field.sample(self.xy)
+        rows_m = np.einsum("nk,nkp->np", grad, self.jacobian)               # (n, N)
+        r_m = sdf.astype(np.float64)
+        use_m = self.tracked & (np.abs(r_m) <= settings.outlier_px)
+        outline = fit.field.outline
+        if len(self.xy) and len(outline):
+            d2 = ((outline[:, None, :] - self.xy[None]) ** 2).sum(axis=2)
+            nearest = np.argmin(d2, axis=1)
+            offset = self.xy[nearest] - outline                                # (m, 2)
+            r_s = np.linalg.norm(offset, axis=1)
+            use_s = self.tracked[nearest] & (r_s <= settings.outlier_px)
+            direction = offset / np.maximum(r_s, 1e-9)[:, None]
+            rows_s = np.einsum("mk,mkp->mp", direction, self.jacobian[nearest])
+        else:
+            r_s, use_s, rows_s, nearest = np.zeros(0), np.zeros(0, bool), np.zeros((0, fit.freedoms.size)), np.zeros(0, int)
+        self.r_m, self.use_m, self.r_s, self.use_s, self.nearest = r_m, use_m, r_s, use_s, nearest
+        n_m, n_s = max(np.count_nonzero(use_m), 1), max(np.count_nonzero(use_s), 1)
+        cost, H, g = 0.0, 0.0, 0.0
+        for r, use, rows, weight in ((r_m, use_m, rows_m, 1.0 / n_m), (r_s, use_s, rows_s, settings.subject_weight / n_s)):
+            r, rows = r[use], rows[use]
+            a = np.abs(r)
+            k = settings.robust_px
+            w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
+            cost += weight * float(np.where(a <= k, 0.5 * r * r, k * (a - 0.5 * k)).sum())
+            H = H + weight * (rows.T * w) @ rows
+            g = g + weight * (rows.T * w) @ r
+        self.cost, self.H, self.g = cost, H, g
+        self.inliers = np.count_nonzero(use_m) + np.count_nonzero(use_s)
+
+    def mean_residual(self):
+        values = np.concatenate([np.abs(self.r_m[self.use_m]), self.r_s[self.use_s]])
+        return float(values.mean()) if len(values) else float("inf")
+
+    def component_errors(self):
+        errors = np.full(len(COMPONENT_NAMES), np.nan)
+        valid = np.zeros(len(COMPONENT_NAMES), bool)
+        for c in range(len(COMPONENT_NAMES)):
+            chosen = self.use_m & (self.component == c)
+            if np.count_nonzero(chosen) >= 3:
+                errors[c] = float(np.abs(self.r_m[chosen]).mean())
+                valid[c] = True
+        return errors, valid
+
+    def iou(self, fit):
+        full = np.zeros(fit.field.mask.shape, bool)
+        x0, y0, x1, y1 = self.box
+        full[y0:y1, x0:x1] = self.model_mask
+        return silhouette_iou(full, fit.field.mask)
+
+
+class _FrameFit:
+    def __init__(self, model, mask, P, subject_frame, settings):
+        self.model, self.settings = model, settings
+        P = _matrix(P)
+        if P.shape != (3, 4):
+            raise InputError(f"the projection must be 3x4, got {P.shape}")
+        self.field = subject_field(mask, settings.scale, settings.outline_step)
+        self.P = np.diag([settings.scale, settings.scale, 1.0]) @ P
+        frame = _matrix(subject_frame)
+        self.axes = frame[:3, :3] / np.linalg.norm(frame[:3, :3], axis=0)
+        self.freedoms = freedoms_of(model, settings)
+        tracked = np.ones(len(COMPONENT_NAMES), bool)
+        tracked[TAIL] = settings.track_tail
+        self.tracked_component = tracked
+        self.counts = {"evaluations": 0, "accepted": 0, "swap_tests": 0}
+
+    def world_of(self, basis):
+        return forward_kinematics(self.model.skeleton, basis, root=self.model.armature_matrix)
+
+    def linearize(self, basis, world):
+        self.counts["evaluations"] += 1
+        return _Linearization(self, basis, world)
+
+    def prior_widths(self, world):
+        """(N,) sigma per freedom: radians for rotations, metres for the root's translation."""
+        f = self.freedoms
+        sigma = np.full(f.size, np.radians(self.settings.prior_deg))
+        if f.translate:
+            root = world[self.model.root_frames[0], :3, 3]
+            here, _ = project(self.P, root[None])
+            for k in (0, 1):
+                moved, _ = project(self.P, (root + 1e-3 * self.axes[:, k])[None])
+                pixels = max(float(np.linalg.norm(moved - here)), 1e-9)
+                sigma[len(f.bones) + k] = self.settings.prior_px * 1e-3 / pixels
+        return sigma
+
+    def step_with_limits(self, basis, world, delta, start_basis):
+        trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes)
+        rotation = np.flatnonzero(delta[:len(self.freedoms.bones)])
+        for _ in range(4):
+            bad = limit_violations(self.model, trial_basis, start_basis, self.freedoms.bones[rotation])
+            if not bad.any():
+                return trial_basis, trial_world, delta
+            delta = delta.copy()
+            delta[rotation[bad]] *= 0.5
+            trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes)
+        bad = limit_violations(self.model, trial_basis, start_basis, self.freedoms.bones[rotation])
+        if bad.any():
+            delta = delta.copy()
+            delta[rotation[bad]] = 0.0
+            trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes)
+        return trial_basis, trial_world, delta
+
+    def solve(self, basis, world, iterations):
+        """Levenberg-Marquardt from (basis, world), the prior centred there. Returns the final
+        linearization and the total increment."""
+        settings = self.settings
+        inverse_var = 1.0 / self.prior_widths(world) ** 2
+        total = np.zeros(self.freedoms.size)
+        current = self.linearize(basis, world)
+        cost = current.cost
+        lam = settings.damping
+        max_step = np.radians(settings.max_step_deg)
+        rotations = len(self.freedoms.bones)
+        for _ in range(iterations - 1):
+            H = current.H + np.diag(inverse_var)
+            g = current.g + inverse_var * total
+            A = H + lam * np.diag(np.diag(H))
+            delta = -np.linalg.solve(A, g)
+            largest = np.abs(delta[:rotations]).max(initial=0.0)
+            if largest > max_step:
+                delta *= max_step / largest
+            trial_basis, trial_world, delta = self.step_with_limits(current.basis, current.world, delta, basis)
+            trial = self.linearize(trial_basis, trial_world)
+            trial_cost = trial.cost + 0.5 * float((inverse_var * (total + delta) ** 2).sum())
+            if trial_cost < cost:
+                gain = (cost - trial_cost) / max(cost, 1e-12)
+                current, cost, total = trial, trial_cost, total + delta
+                lam = max(lam * 0.3, 1e-6)
+                self.counts["accepted"] += 1
+                if gain < settings.tolerance:
+                    break
+            else:
+                lam *= 10.0
+        return current, total
+
+
+def _in_plane_angles(world, lengths, axes):
+    direction = world[:, :3, 1] * lengths[:, None]
+    local = direction @ axes
+    return np.arctan2(local[:, 1], local[:, 0])
+
+
+def swapped_increment(model, world, freedoms, axes, pair):
+    """The increment exchanging the in-plane joint angles of a leg pair's mirrored bones."""
+    angles = _in_plane_angles(world, model.skeleton.lengths, axes)
+    parents = model.parents
+    joint = angles - np.where(parents >= 0, angles[np.maximum(parents, 0)], 0.0)
+    mirror = model.skeleton.mirror
+    delta = np.zeros(freedoms.size)
+    for row, (bone, axis) in enumerate(zip(freedoms.bones, freedoms.axes)):
+        partner = mirror[bone]
+        if axis == 2 and model.components[bone] in pair and partner >= 0:
+            delta[row] = (joint[partner] - joint[bone] + np.pi) % (2 * np.pi) - np.pi
+    return delta
+
+
+def legs_overlap(fit, world, pair):
+    """True when the two legs' projected bones come within `swap_overlap_px` of each other."""
+    model = fit.model
+    samples = np.linspace(0, 1, 6)
+    chains = []
+    for component in pair:
+        bones = np.flatnonzero(model.components == component)
+        if not len(bones):
+            return False
+        heads = world[bones, :3, 3]
+        tails = heads + world[bones, :3, 1] * model.skeleton.lengths[bones, None]
+        points = heads[:, None] * (1 - samples[None, :, None]) + tails[:, None] * samples[None, :, None]
+        chains.append(project(fit.P, points.reshape(-1, 3))[0])
+    d2 = ((chains[0][:, None] - chains[1][None]) ** 2).sum(axis=2)
+    return bool(d2.min() <= fit.settings.swap_overlap_px ** 2)
+
+
+def _swap_velocity(model, freedoms, velocity, pair):
+    velocity = velocity.copy()
+    index = {(int(b), int(a)): row for row, (b, a) in enumerate(zip(freedoms.bones, freedoms.axes))}
+    for row, (bone, axis) in enumerate(zip(freedoms.bones, freedoms.axes)):
+        partner = model.skeleton.mirror[bone]
+        other = index.get((int(partner), int(axis)))
+        if model.components[bone] in pair and other is not None and other > row:
+            velocity[row], velocity[other] = velocity[other], velocity[row]
+    return velocity
+
+
+def _confidence(iou, residual, ambiguity, settings):
+    """1 for a tight fit; falls with IoU below 0.9, a mean residual above the Huber scale and a
+    swap test whose two hypotheses fitted almost equally well (ambiguity 1)."""
+    overlap = float(np.clip((iou - 0.5) / 0.4, 0.0, 1.0))
+    tightness = float(np.clip(2.0 * settings.robust_px / max(residual, 1e-9), 0.0, 1.0))
+    return overlap * tightness * (1.0 - 0.5 * ambiguity)
+
+
+def _own(settings):
+    """Settings made for another tracker (a TrackRun's default) give this tracker's defaults."""
+    return settings if isinstance(settings, SilhouetteTrackerSettings) else SilhouetteTrackerSettings()
+
+
+def start_tracking(model, basis, mask, P, subject_frame, settings=SilhouetteTrackerSettings(), boxes=None):
+    """The reference pose at rest: nothing to predict yet. `mask`, `P` and `boxes` are checked
+    and kept for the same signature as the paper's tracker (which measures a baseline there)."""
+    settings = _own(settings)
+    fit = _FrameFit(model, mask, P, subject_frame, settings)
+    return SilhouetteState(np.array(basis, np.float64), np.zeros(fit.freedoms.size))
+
+
+def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrackerSettings(), boxes=None):
+    """One frame: predict from the last frame's motion, fit, test leg swaps, score.
+
+    model: TrackerModel; previous: the state of frame f-1 (a SilhouetteState; the paper tracker's
+    state is accepted too and predicts no motion); mask: (H, W) bool; P: 3x4 or FrameCamera;
+    subject_frame: 4x4 or SubjectFrame; boxes: unused (the fit needs no artist selections).
+    """
+    settings = _own(settings)
+    fit = _FrameFit(model, mask, P, subject_frame, settings)
+    basis = np.array(previous.basis, np.float64)
+    world = fit.world_of(basis)
+    velocity = getattr(previous, "velocity", None)
+    if velocity is None or len(velocity) != fit.freedoms.size:
+        velocity = np.zeros(fit.freedoms.size)
+    prediction = settings.velocity_share * velocity
+    start_basis, start_world, prediction = fit.step_with_limits(basis, world, prediction, basis)
+    best, total = fit.solve(start_basis, start_world, settings.iterations)
+    motion = prediction + total
+    swapped, ambiguity = [], 0.0
+    if settings.swap_test:
+        for pair in LEG_PAIRS:
+            if not legs_overlap(fit, best.world, pair):
+                continue
+            fit.counts["swap_tests"] += 1
+            delta = swapped_increment(model, best.world, fit.freedoms, fit.axes, pair)
+            if not delta.any():
+                continue
+            b, w, delta = fit.step_with_limits(best.basis, best.world, delta, best.basis)
+            other, other_total = fit.solve(b, w, settings.swap_iterations)
+            base = max(best.cost, 1e-12)
+            closeness = 1.0 - min(abs(other.cost - best.cost) / (settings.swap_margin * base), 1.0)
+            if other.cost < best.cost * (1 - settings.swap_margin):
+                best = other
+                motion = _swap_velocity(model, fit.freedoms, motion, pair) + other_total
+                swapped.append(pair)
+            ambiguity = max(ambiguity, closeness)
+    errors, valid = best.component_errors()
+    iou = best.iou(fit)
+    confidence = _confidence(iou, best.mean_residual(), ambiguity, settings)
+    counts = dict(fit.counts)
+    return SilhouetteResult(best.basis.copy(), errors, iou, valid, counts, confidence,
+                            confidence < settings.min_confidence, tuple(swapped), motion)
+
+
+def track_sequence(model, basis, masks, projections, subject_frames, settings=SilhouetteTrackerSettings(),
+                   progress=None):
+    """Track from the reference pose on the first frame through the rest (the first result is
+    the reference pose itself)."""
+    masks = list(masks)
+    frames = [subject_frames] * len(masks) if np.ndim(_matrix(subject_frames)) == 2 else list(subject_frames)
+    state = start_tracking(model, basis, masks[0], projections[0], frames[0], settings)
+    results = []
+    for index in range(1, len(masks)):
+        result = track_frame(model, state, masks[index], projections[index], frames[index], settings)
+        state = result.state
+        results.append(result)
+        if progress:
+            progress(index, len(masks) - 1)
+    return results
