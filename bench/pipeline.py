@@ -45,7 +45,8 @@ def run(dataset_dir, reference, options):
 
     dataset = Dataset.open(dataset_dir)
     solver = options.get("solver") or SOLVERS[0]
-    work = Path(tempfile.mkdtemp(prefix="contour_mocap_bench_"))
+    work = Path(options.get("work_dir") or tempfile.mkdtemp(prefix="contour_mocap_bench_"))
+    work.mkdir(parents=True, exist_ok=True)
     segment_from = 0 if dataset.meta["name"].startswith("davis") else dataset.initial_frame
     armature, segmentation_seconds = capture_scene.build(
         dataset_dir, work / "scene.blend", camera=options.get("camera", "known"), reference=reference,
@@ -72,6 +73,7 @@ def run(dataset_dir, reference, options):
     if count > initial + 1 and bpy.ops.contour_mocap.track_forward(frame_count=count - initial - 1, solver=solver) != {"FINISHED"}:
         raise InputError("Track Forward failed")
     tracking_seconds = time.perf_counter() - started
+    bpy.ops.wm.save_mainfile()
 
     capture = capture_module.gather(context)
     model = capture.model
@@ -80,6 +82,8 @@ def run(dataset_dir, reference, options):
     frames = list(range(count))
     segmentation = [capture.mask(f + 1) for f in frames]
     model_masks, joints, angles = [], {name: np.full((count, 2), np.nan) for name in names}, {n: np.full(count, np.nan) for n in skeleton.names}
+    in_component = model.components >= 0
+    skeleton_2d = np.full((count, int(in_component.sum()), 2, 2), np.nan)
     bone_index = {name: skeleton.index(bone) for name, (bone, _) in targets.items()}
     for f in frames:
         if f < initial:
@@ -90,6 +94,7 @@ def run(dataset_dir, reference, options):
         P = capture.projection(f + 1)
         model_masks.append(silhouette_of(model, world, P, segmentation[f].shape))
         heads, tails = joints_of(model, world, P)
+        skeleton_2d[f] = np.stack([heads[in_component], tails[in_component]], axis=1)
         for name, (bone, end) in targets.items():
             joints[name][f] = (heads if end == "head" else tails)[bone_index[name]]
         world_heads = world[:, :3, 3]
@@ -104,6 +109,9 @@ def run(dataset_dir, reference, options):
         "model_masks": model_masks,
         "joints_2d": joints,
         "angles": angles,
+        "skeleton_2d": skeleton_2d,
+        "blend": str(work / "scene.blend"),
         "timings": {"segmentation_seconds": segmentation_seconds, "tracking_seconds": tracking_seconds,
-                    "fit_seconds": fit_seconds, "solver": solver},
+                    "fit_seconds": fit_seconds},
+        "solver": solver,
     }

@@ -10,12 +10,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import paper_tracker
+from . import paper_tracker, silhouette_tracker
 from .errors import InputError
 
 # Trackers with the same two entry points: start_tracking(model, basis, mask, P, subject_frame,
-# settings) -> state and track_frame(model, state, mask, P, subject_frame, settings) -> result.
-SOLVERS = {"paper": paper_tracker}
+# settings) -> state and track_frame(model, state, mask, P, subject_frame, settings) -> a result
+# with basis, fit_score, component_valid and state.
+SOLVERS = {"paper": paper_tracker, "silhouette": silhouette_tracker}
 
 
 @dataclass
@@ -24,6 +25,7 @@ class TrackedFrame:
     basis: np.ndarray      # (J, 4, 4)
     fit_score: float       # silhouette IoU of the model against the mask
     components_valid: np.ndarray
+    doubtful: bool = False   # the tracker's own low-confidence flag, where it has one
 
 
 @dataclass
@@ -51,8 +53,7 @@ class TrackRun:
         if self.solver not in SOLVERS:
             raise InputError(f"unknown tracker {self.solver!r}; choose one of {', '.join(SOLVERS)}")
         self._tracker = SOLVERS[self.solver]
-        if self.settings is None:
-            self.settings = self._tracker.TrackerSettings()
+        self._options = {} if self.settings is None else {"settings": self.settings}
 
     def __len__(self):
         return len(self.frames)
@@ -71,13 +72,15 @@ class TrackRun:
             raise InputError("the track run has no frames left")
         if self._state is None:
             mask = self._mask(self.start_frame)
-            self._state = self._tracker.start_tracking(self.model, self.start_basis, mask, self.projection_of(self.start_frame),
-                                         self.subject_frame, self.settings)
+            self._state = self._tracker.start_tracking(self.model, self.start_basis, mask,
+                                                       self.projection_of(self.start_frame), self.subject_frame,
+                                                       **self._options)
         frame = self.frames[len(self._done)]
         result = self._tracker.track_frame(self.model, self._state, self._mask(frame), self.projection_of(frame),
-                             self.subject_frame, self.settings)
+                                           self.subject_frame, **self._options)
         self._state = result.state
-        tracked = TrackedFrame(frame, result.basis, float(result.fit_score), result.component_valid)
+        tracked = TrackedFrame(frame, result.basis, float(result.fit_score), result.component_valid,
+                               bool(getattr(result, "flagged", False)))
         self._done.append(tracked)
         return tracked
 
@@ -93,7 +96,8 @@ class TrackRun:
 
     def flagged(self):
         """Frames whose fit is poor or where a leg lost its contour: where the artist should look."""
-        return [t.frame for t in self._done if t.fit_score < self.poor_fit or not t.components_valid[2:6].all()]
+        return [t.frame for t in self._done
+                if t.doubtful or t.fit_score < self.poor_fit or not t.components_valid[2:6].all()]
 
     def _mask(self, frame):
         mask = np.asarray(self.mask_of(frame), bool)
