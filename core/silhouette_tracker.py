@@ -45,14 +45,14 @@ class SilhouetteTrackerSettings:
     """Every constant of the tracker. Pixels are working pixels (image pixels x `scale`)."""
 
     scale: float = 0.5                  # resolution the fit works at
-    iterations: int = 8                 # Levenberg-Marquardt evaluations per frame
+    iterations: int = 12                # Levenberg-Marquardt evaluations per frame
     tolerance: float = 1e-3             # stop when an accepted step gains less than this share
-    robust_px: float = 1.5              # Huber scale of the contour residuals
-    outlier_px: float = 20.0            # residuals beyond this are dropped
+    robust_px: float = 2.0              # Huber scale of the contour residuals
+    outlier_px: float = 40.0            # residuals beyond this are dropped
     subject_weight: float = 1.0         # subject-to-model term against model-to-subject
     outline_step: int = 3               # every n-th subject outline pixel is sampled
     contour_stride: int = 3             # every n-th model outline point is fitted
-    prior_deg: float = 8.0              # sigma of a bone's rotation away from the prediction
+    prior_deg: float = 20.0             # sigma of a bone's rotation away from the prediction
     prior_px: float = 6.0               # sigma of the root's motion away from the prediction
     velocity_share: float = 0.7         # share of the last frame's motion predicted again
     damping: float = 1e-2               # initial Levenberg-Marquardt lambda

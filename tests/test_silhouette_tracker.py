@@ -1,0 +1,108 @@
+"""The silhouette tracker against the paper's on synthetic clips where the truth is known: the
+Husky's Gallop (fast legs) evaluated by Blender, its silhouettes drawn by the core rasterizer,
+filmed side-on at 320x180 to keep the paper's tracker (seconds per frame) affordable."""
+
+import numpy as np
+import pytest
+
+from contour_mocap.bench.tracker_compare import model_masks, rig_clip, side_camera
+from contour_mocap.core import paper_tracker, silhouette_tracker
+from contour_mocap.core.fit import silhouette_of
+from contour_mocap.core.key_smoothing import smooth_poses
+from contour_mocap.core.metrics import silhouette_iou
+from contour_mocap.core.skeleton import forward_kinematics
+
+from conftest import data_path
+
+WIDTH, HEIGHT = 320, 180
+# the Husky faces world -y; x = travel, y = up, z = towards the camera
+SUBJECT = np.array([[0.0, 0.0, -1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+@pytest.fixture(scope="module")
+def gallop():
+    model, bases = rig_clip(data_path("quaternius_animated_animals", "Husky.glb"), "Gallop", frames=6)
+    projections = side_camera(model, bases, SUBJECT, width=WIDTH, height=HEIGHT, focal=830.0 * WIDTH / 854)
+    return model, bases, projections, model_masks(model, bases, projections, (HEIGHT, WIDTH))
+
+
+def track(tracker, model, basis, masks, projections, settings=None):
+    """Either tracker through the same two entry points; per-frame results and IoUs."""
+    options = {} if settings is None else {"settings": settings}
+    state = tracker.start_tracking(model, basis, masks[0], projections[0], SUBJECT, **options)
+    results, ious = [], []
+    for mask, P in zip(masks[1:], projections[1:]):
+        result = tracker.track_frame(model, state, mask, P, SUBJECT, **options)
+        state = result.state
+        world = forward_kinematics(model.skeleton, result.basis, root=model.armature_matrix)
+        ious.append(silhouette_iou(silhouette_of(model, world, P, mask.shape), mask))
+        results.append(result)
+    return results, np.array(ious)
+
+
+def test_gallop_paper_tracker_drifts_silhouette_tracker_holds(gallop):
+    model, bases, projections, masks = gallop
+    _, paper = track(paper_tracker, model, bases[0], masks, projections)
+    results, ours = track(silhouette_tracker, model, bases[0], masks, projections)
+    print("paper IoU", np.round(paper, 3), "silhouette IoU", np.round(ours, 3))
+    # measured: paper 0.86 0.66 0.55 0.52 0.50; silhouette 0.91 0.84 0.81 0.82 0.82
+    assert paper[-1] < 0.6
+    assert ours.min() > 0.72 and ours.mean() > paper.mean() + 0.12
+    assert all(0.0 <= r.confidence <= 1.0 for r in results)
+
+
+def test_swapped_leg_start(gallop):
+    model, bases, projections, masks = gallop
+    fit = silhouette_tracker._FrameFit(model, masks[0], projections[0], SUBJECT,
+                                       silhouette_tracker.SilhouetteTrackerSettings())
+    world = fit.world_of(bases[0])
+    basis = bases[0]
+    for pair in silhouette_tracker.LEG_PAIRS:
+        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.axes, pair)
+        assert np.abs(delta).max() > np.radians(5)        # the start really differs
+        basis, world = silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.axes)
+    _, paper = track(paper_tracker, model, basis, masks[:4], projections[:4])
+    _, ours = track(silhouette_tracker, model, basis, masks[:4], projections[:4])
+    print("swapped start: paper IoU", np.round(paper, 3), "silhouette IoU", np.round(ours, 3))
+    # measured: paper 0.82 0.70 0.59; silhouette 0.92 0.83 0.76
+    assert ours.min() > 0.7
+    assert ours.mean() > paper.mean() + 0.05
+
+
+def test_locked_bones_and_joint_limits_hold(gallop):
+    model, bases, projections, masks = gallop
+    skeleton = model.skeleton
+    locked, limits = skeleton.locked.copy(), skeleton.limits.copy()
+    neck = skeleton.index("Neck1")
+    leg = skeleton.index("FrontUpperLeg.L")
+    try:
+        skeleton.locked[neck] = True
+        skeleton.limits[leg] = [[-0.05, 0.05]] * 3
+        results, _ = track(silhouette_tracker, model, bases[0], masks[:4], projections[:4])
+    finally:
+        skeleton.locked[:], skeleton.limits[:] = locked, limits
+    from contour_mocap.core.rotations import matrix_to_euler
+    start = matrix_to_euler(bases[0][leg, :3, :3], skeleton.euler_orders[leg])
+    excess_start = np.maximum(np.abs(start) - 0.05, 0)
+    for result in results:
+        assert np.array_equal(result.basis[neck], bases[0][neck])
+        after = matrix_to_euler(result.basis[leg, :3, :3] / np.linalg.norm(result.basis[leg, :3, :3], axis=0),
+                                skeleton.euler_orders[leg])
+        assert np.all(np.maximum(np.abs(after) - 0.05, 0) <= excess_start + 1e-9)
+
+
+def test_smoothing_keeps_artist_keys_bit_for_bit(gallop):
+    model, bases, _, _ = gallop
+    rng = np.random.default_rng(3)
+    noisy = np.concatenate([bases, bases[::-1]]).copy()
+    noisy[..., :3, 3] += rng.normal(0, 0.01, noisy[..., :3, 3].shape)
+    fixed = np.zeros(len(noisy), bool)
+    fixed[[0, 4, 5, 11]] = True
+    smoothed = smooth_poses(noisy, fixed, sigma=1.5)
+    assert smoothed[fixed].tobytes() == noisy[fixed].tobytes()
+    free = ~fixed
+    assert not np.array_equal(smoothed[free], noisy[free])
+    rough = np.abs(np.diff(noisy[..., :3, 3], 2, axis=0)).mean()
+    assert np.abs(np.diff(smoothed[..., :3, 3], 2, axis=0)).mean() < 0.7 * rough
+    rotations = smoothed[free, :, :3, :3] / np.linalg.norm(smoothed[free, :, :3, :3], axis=-2)[..., None, :]
+    assert np.allclose(rotations @ np.swapaxes(rotations, -1, -2), np.eye(3), atol=1e-6)
