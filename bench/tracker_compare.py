@@ -91,3 +91,85 @@ def model_masks(model, bases, projections, shape):
     """The model's silhouettes drawn by the core rasterizer: the synthetic subject masks."""
     world = forward_kinematics(model.skeleton, bases, root=model.armature_matrix)
     return [silhouette_of(model, w, P, shape) for w, P in zip(world, projections)]
+
+
+def score(model, dataset, bases, frames):
+    """Silhouette IoU, PCK@0.1/0.2 and angle error (degrees) of tracked `bases` on `frames`."""
+    cameras = dataset.cameras()
+    names = model.skeleton.names
+    joint_bones = dataset.meta["joints"].get("bones")
+    truth_2d, visible = dataset.joints_2d()
+    frame_matrix = dataset.subject_frame().matrix
+    ious, predicted, scales = [], [], []
+    angle_names, angle_truth = dataset.meta["angles"]["names"], dataset.angles()[1]
+    angle_bones = [names.index(n) for n in angle_names]
+    angles = []
+    for basis, f in zip(bases, frames):
+        world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
+        P = cameras[f].projection
+        truth = dataset.read_mask(f)
+        ious.append(silhouette_iou(silhouette_of(model, world, P, truth.shape), truth))
+        heads, tails = joint_positions(model.skeleton, world)
+        points = np.array([(heads if end == "head" else tails)[names.index(bone)] for bone, end in joint_bones])
+        predicted.append(cameras[f].project(points))
+        scales.append(pck_scale(truth))
+        angles.append(in_plane_angles(heads, tails, frame_matrix)[0][angle_bones])
+    predicted = np.array(predicted)
+    truth_2d, visible = truth_2d[frames], visible[frames]
+    return {"silhouette_iou_mean": float(np.mean(ious)), "silhouette_iou_min": float(np.min(ious)),
+            "pck_0.1": pck(predicted, truth_2d, visible, scales, 0.1),
+            "pck_0.2": pck(predicted, truth_2d, visible, scales, 0.2),
+            "angle_error_deg": float(np.nanmean(angle_errors_deg(np.array(angles), angle_truth[frames])))}
+
+
+def compare(dataset_dir, frames=None, trackers=("paper", "silhouette")):
+    """Scores of each tracker on a gltf dataset from its true initial pose."""
+    from contour_mocap.bench.datasets.contract import Dataset
+
+    dataset = Dataset.open(dataset_dir)
+    reference = dataset.meta["reference"]
+    if reference.get("kind") != "gltf":
+        raise SystemExit(f"{dataset.name}: no true first-frame pose (only gltf sets have one)")
+    count = min(len(dataset), frames or len(dataset))
+    model, bases = rig_clip(reference["path"], reference["action"], frames=count)
+    cameras = dataset.cameras()
+    subject = dataset.subject_frame().matrix
+    start = dataset.initial_frame
+    order = list(range(start, count))
+    masks = [dataset.read_mask(f) for f in order]
+    rows = {}
+    for name in trackers:
+        tracker = TRACKERS[name]
+        began = time.perf_counter()
+        state = tracker.start_tracking(model, bases[start], masks[0], cameras[start].projection, subject)
+        tracked, flagged = [], 0
+        for f, mask in zip(order[1:], masks[1:]):
+            result = tracker.track_frame(model, state, mask, cameras[f].projection, subject)
+            state = result.state
+            tracked.append(result.basis)
+            flagged += bool(getattr(result, "flagged", False))
+        seconds = time.perf_counter() - began
+        rows[name] = {**score(model, dataset, tracked, order[1:]), "fps": len(tracked) / seconds,
+                      "frames": len(tracked), "flagged": flagged}
+        print(dataset.name, name, json.dumps({k: round(v, 3) for k, v in rows[name].items()}), flush=True)
+    return rows
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", action="append",
+                        help="dataset folder name under bench_out/datasets (default: the gltf Walk sets)")
+    parser.add_argument("--frames", type=int, default=None, help="track at most this many frames")
+    parser.add_argument("--tracker", action="append", choices=sorted(TRACKERS))
+    parser.add_argument("--out", type=Path, default=None, help="write the scores as JSON")
+    args = parser.parse_args(argv)
+    names = args.dataset or ["gltf_Husky.glb_Walk", "gltf_Fox.glb_Walk"]
+    results = {name: compare(DATASETS / name, args.frames, tuple(args.tracker or ("paper", "silhouette")))
+               for name in names}
+    if args.out:
+        args.out.write_text(json.dumps(results, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
