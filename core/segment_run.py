@@ -2,7 +2,9 @@
 
 Shared by the headless command, the operator's modal loop (one step per timer tick, Esc stops)
 and its synchronous path. Masks are staged while the run goes; `finish()` commits what is done
-(also after an early stop), `abort()` or any error drops it, so a failed run overwrites nothing.
+(also after an early stop), `abort()` or any error drops it, so a failed run overwrites nothing;
+with `keep_on_error` an error keeps the staged frames for `finish()` (every frame done before it
+is whole, the failing one is never written).
 """
 
 import time
@@ -20,10 +22,11 @@ class SegmentRun:
     the run stops before the next key frame (re-propagating a correction). `store_keys` also
     writes the key masks into the cache's keys folder (the operator's record of corrections).
     `earlier_keys` are (index, mask) of key frames before `start` whose colours still count.
+    `keep_on_error`: an error leaves the frames done so far staged, for `finish()` to commit.
     """
 
     def __init__(self, source, cache, keys, start=0, end=None, settings=SegmentSettings(),
-                 excluded=None, until_next_key=False, store_keys=False, earlier_keys=()):
+                 excluded=None, until_next_key=False, store_keys=False, earlier_keys=(), keep_on_error=False):
         if len(source) == 0:
             raise InputError("the clip has no frames")
         self.source = source
@@ -39,6 +42,7 @@ class SegmentRun:
         self.flagged = []
         self.reasons = {}
         self._store_keys = store_keys
+        self._keep_on_error = keep_on_error
         self._excluded = excluded
         frames = ((index, image) for index, _, image in source.frames(self.start, self.end))
         earlier = ((source.read(index), mask) for index, mask in earlier_keys)
@@ -65,7 +69,10 @@ class SegmentRun:
             self.done += 1
             return True
         except BaseException:
-            self.abort()
+            if self._keep_on_error:
+                self._results.close()  # the staged frames stay for finish()
+            else:
+                self.abort()
             raise
 
     def finish(self):

@@ -4,8 +4,8 @@ Settings live on the clip (clip.contour_mocap_segment). The first frame starts f
 Mask datablock, a box, or annotation strokes (layer "Keep", optional "Remove"); a correction
 re-cuts the current frame from its cached mask with those strokes and re-propagates up to the
 next corrected frame; a full run keeps the corrections inside its range as key frames. Masks go to a PNG cache beside the .blend (`cache_dir`, relative); a run
-stages its files and commits them when it ends, so a failed run overwrites nothing and Esc keeps
-the finished frames. The modal path runs a few frames per timer tick with a progress bar; in
+stages its files and commits them when it ends, so a run that cannot start overwrites nothing,
+and Esc or an error part-way keeps the finished frames (each whole) and writes no later one. The modal path runs a few frames per timer tick with a progress bar; in
 background mode the same loop runs synchronously.
 """
 
@@ -142,7 +142,7 @@ def prepare_run(context, clip, correct=False):
             if name in names and start < names[name] <= end:
                 keys[names[name]] = cache.read(name, shape, keys=True)
     run = SegmentRun(source, cache, keys, start, end, SegmentSettings(work_scale=settings.work_scale),
-                     store_keys=True, earlier_keys=earlier)
+                     store_keys=True, earlier_keys=earlier, keep_on_error=True)
     return run, settings, cache
 
 
@@ -192,11 +192,15 @@ class CONTOUR_MOCAP_OT_segment(bpy.types.Operator):
         return {'FINISHED'}
 
     def _step(self, context):
-        """One frame; False when done. Errors the artist can cause are reported, not raised."""
+        """One frame; False when done. An error is reported, not raised, and the frames finished
+        before it are kept (committed) so a re-run starts from a whole cache."""
         try:
             return self._run.step()
-        except ContourMocapError as error:
-            self.report({'ERROR'}, f"{error} (nothing was written)")
+        except Exception as error:
+            summary = finish_run(self._run, self._settings, self._cache, self._clip)
+            kind = "" if isinstance(error, ContourMocapError) else f"{type(error).__name__}: "
+            self.report({'ERROR'}, f"segmentation stopped at an error after {summary['frames']} frames, which "
+                                   f"are kept: {kind}{error}")
             raise _Failed() from error
 
     def execute(self, context):
@@ -206,7 +210,7 @@ class CONTOUR_MOCAP_OT_segment(bpy.types.Operator):
             while self._step(context):
                 pass
         except _Failed:
-            return {'CANCELLED'}
+            return {'FINISHED'} if self._run.done else {'CANCELLED'}
         return self._finish(context)
 
     def invoke(self, context, event):
@@ -235,7 +239,7 @@ class CONTOUR_MOCAP_OT_segment(bpy.types.Operator):
                     return self._finish(context)
         except _Failed:
             self._end_modal(context)
-            return {'CANCELLED'}
+            return {'FINISHED'} if self._run.done else {'CANCELLED'}
         wm.progress_update(self._run.done)
         context.workspace.status_text_set(f"Segmenting: {self._run.done}/{self._run.total} frames (Esc stops)")
         return {'RUNNING_MODAL'}
@@ -254,7 +258,7 @@ class CONTOUR_MOCAP_OT_segment(bpy.types.Operator):
 
 
 class _Failed(Exception):
-    """A reported failure inside the run; the staged files are already dropped."""
+    """A reported failure inside the run; the frames finished before it are already committed."""
 
 
 classes = (CONTOUR_MOCAP_PG_segment, CONTOUR_MOCAP_OT_segment)

@@ -184,7 +184,8 @@ class _TrackingOperator:
             message += f"; poor fit on frames {', '.join(map(str, flagged[:12]))}{' ...' if len(flagged) > 12 else ''}"
         _mark_flagged(context.scene, [t.frame for t in done], flagged)
         if error is not None:
-            self.report({"ERROR"}, f"{message}; stopped at an error: {error}")
+            kind = "" if isinstance(error, ContourMocapError) else f"{type(error).__name__}: "
+            self.report({"ERROR"}, f"{message}; stopped at an error: {kind}{error}")
         else:
             self.report({"WARNING"} if flagged else {"INFO"}, message)
         return {"FINISHED"} if done else {"CANCELLED"}
@@ -201,7 +202,7 @@ class _TrackingOperator:
             while self._runs_left:
                 self._step()
                 wm.progress_update(self._done_count())
-        except ContourMocapError as error:
+        except Exception as error:  # any failure keeps the frames finished before it
             return self._finish(context, error=error)
         finally:
             wm.progress_end()
@@ -230,7 +231,7 @@ class _TrackingOperator:
         try:
             while self._runs_left and time.perf_counter() < deadline:
                 self._step()
-        except ContourMocapError as error:
+        except Exception as error:
             return self._end_modal(context, error=error)
         done = self._done_count()
         context.window_manager.progress_update(done)
