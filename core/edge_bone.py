@@ -15,8 +15,20 @@ import numpy as np
 SECOND_WEIGHT_THRESHOLD = 0.1
 
 
+def weld(vertices, tolerance=1e-6):
+    """(V,) the first vertex at each position: exporters split vertices along UV seams and
+    sharp edges (the Quaternius meshes are nearly a triangle soup), which would make every edge
+    a border. Positions closer than `tolerance` times the model's size count as one."""
+    vertices = np.asarray(vertices, np.float64)
+    size = max(float(np.ptp(vertices, axis=0).max()), 1e-12) if len(vertices) else 1.0
+    keys = np.round(vertices / (tolerance * size)).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    return first[inverse.ravel()]
+
+
 def mesh_edges(triangles):
-    """Unique undirected edges of a triangle mesh and the faces beside them.
+    """Unique undirected edges of a triangle mesh and the faces beside them (weld the
+    triangles' vertices first where the mesh is split).
 
     Returns edges (E, 2) with v1 < v2, faces (E, 2) (the second is -1 on a border edge), and
     `open_edge` (E,) True for border and non-manifold edges (always candidates for the outline).

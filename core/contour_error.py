@@ -1,0 +1,258 @@
+"""Contour error of a bone (Eq. 1), distance to the previous frame (Eq. 2), T(E) and the
+rotation direction of Algorithm 2.
+
+For a model contour point c of bone B = (j1, j2), projected to the image: o is the foot of the
+perpendicular from c onto segment j1j2; if it falls outside, the foot on B's child bone B' is
+tried, and failing that o is the nearer of j1, j2. s is the crossing of the ray from o through c
+with the component's subject contour nearest c, and d = |so| - |co| (positive: the subject reaches
+farther from the bone than the model). Points on the right of the directed line j1 -> j2
+(cross(j2 - j1, c - j1) > 0 with y down) give E_p, points on its left E_n:
+
+    e = mean(d),  ed = mean(|d|),  E = (e, ed),  invalid with fewer than `min_intersections`.
+
+The subject contour is the outer outline of the mask (holes filled); the ray is marched through
+the mask in `ray_step` pixel steps up to `ray_search` pixels each way from c, and each change of
+the mask value is placed exactly where the ray leaves the pixel, so on straight pixel edges d is
+exact. A crossing counts for a component when the outline point nearest it carries the component.
+Side index 0 is E_p, 1 is E_n throughout.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .silhouette import fill_holes, outer_outline
+
+POSITIVE, NEGATIVE = 0, 1
+COMPONENT_BITS = np.left_shift(1, np.arange(7)).astype(np.uint8)
+
+
+@dataclass
+class ContourErrors:
+    """E_p and E_n of every bone: columns are (positive, negative) sides."""
+
+    e: np.ndarray        # (J, 2) mean signed difference, pixels
+    ed: np.ndarray       # (J, 2) mean absolute difference, pixels
+    count: np.ndarray    # (J, 2) number of points that found an intersection
+    valid: np.ndarray    # (J, 2) bool: count >= min_intersections
+
+    @classmethod
+    def empty(cls, bone_count):
+        zeros = np.zeros((bone_count, 2))
+        return cls(zeros.copy(), zeros.copy(), np.zeros((bone_count, 2), np.int64), np.zeros((bone_count, 2), bool))
+
+    def take(self, bones):
+        return ContourErrors(self.e[bones], self.ed[bones], self.count[bones], self.valid[bones])
+
+
+@dataclass
+class SubjectContour:
+    """The subject's outline on one frame, split into components (bit k set = component k)."""
+
+    filled: np.ndarray          # (H, W) bool, holes filled
+    outline: np.ndarray         # (N, 2) int pixels
+    outline_bits: np.ndarray    # (N,) uint8 component bits per outline pixel
+    bits_map: np.ndarray        # (H, W) uint8: bits of the outline pixel nearest each pixel
+    pad: int = 64               # flat copies with a border of `pad` pixels, for the ray search
+    padded_filled: np.ndarray = None
+    padded_bits: np.ndarray = None
+
+    def __post_init__(self):
+        if self.padded_filled is None:
+            self.padded_filled = np.pad(self.filled, self.pad).ravel()
+            self.padded_bits = np.pad(self.bits_map, self.pad).ravel()
+
+    @property
+    def stride(self):
+        return self.filled.shape[1] + 2 * self.pad
+
+
+def component_bits_map(outline, bits, shape):
+    """(H, W) uint8: for every pixel, the component bits of the nearest outline pixel."""
+    height, width = shape
+    if not len(outline):
+        return np.zeros(shape, np.uint8)
+    seeds = np.ones(shape, np.uint8)
+    seeds[outline[:, 1], outline[:, 0]] = 0
+    _, labels = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    lookup = np.zeros(labels.max() + 1, np.uint8)
+    # several outline points may share a pixel: a pixel carries all their components
+    np.bitwise_or.at(lookup, labels[outline[:, 1], outline[:, 0]], bits)
+    return lookup[labels]
+
+
+def nearest_labels(targets, seeds_xy, seed_values, shape, max_distance=None):
+    """For each target pixel (N, 2), the value of the nearest seed point (M, 2) (-1 if none, or
+    if it is farther than max_distance)."""
+    result = np.full(len(targets), -1, np.int64)
+    if not len(seeds_xy) or not len(targets):
+        return result
+    height, width = shape
+    seeds = np.ones(shape, np.uint8)
+    sx = np.clip(np.floor(seeds_xy[:, 0]).astype(np.int64), 0, width - 1)
+    sy = np.clip(np.floor(seeds_xy[:, 1]).astype(np.int64), 0, height - 1)
+    seeds[sy, sx] = 0
+    distance, labels = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    lookup = np.full(labels.max() + 1, -1, np.int64)
+    lookup[labels[sy, sx]] = seed_values  # seeds sharing a pixel: the last one stands for it
+    result = lookup[labels[targets[:, 1], targets[:, 0]]]
+    if max_distance is not None:
+        result[distance[targets[:, 1], targets[:, 0]] > max_distance] = -1
+    return result
+
+
+def subject_contour(mask, model_xy, model_components, *, boxes=None, max_distance=None, pad=64):
+    """The subject's outline with components: each outline pixel takes the component of the
+    nearest model contour point (the previous frame's pose), unless the artist drew boxes.
+
+    boxes: {component: [(x0, y0, x1, y1), ...]} in pixels; a component with boxes gets exactly the
+    outline pixels inside them (the paper's square selection), and those pixels leave the
+    components the automatic choice gave them.
+    """
+    filled = fill_holes(mask)
+    outline = outer_outline(filled)
+    nearest = nearest_labels(outline, np.asarray(model_xy, float), np.asarray(model_components), filled.shape, max_distance)
+    bits = np.where(nearest >= 0, np.left_shift(1, np.maximum(nearest, 0)), 0).astype(np.uint8)
+    if boxes:
+        centre = outline + 0.5
+        claimed = np.zeros((len(outline), len(COMPONENT_BITS)), bool)
+        for component, rectangles in boxes.items():
+            for x0, y0, x1, y1 in rectangles:
+                claimed[:, component] |= ((centre[:, 0] >= min(x0, x1)) & (centre[:, 0] <= max(x0, x1))
+                                          & (centre[:, 1] >= min(y0, y1)) & (centre[:, 1] <= max(y0, y1)))
+        boxed = np.uint8(sum(1 << c for c in boxes))
+        bits &= ~boxed                     # a boxed component has only what its boxes hold
+        bits[claimed.any(axis=1)] = 0      # and what they hold leaves the automatic components
+        bits |= (claimed * COMPONENT_BITS).sum(axis=1).astype(np.uint8)
+    return SubjectContour(filled, outline, bits, component_bits_map(outline, bits, filled.shape),
+                          pad=pad)
+
+
+def feet(points, j1, j2, child_j1, child_j2, has_child):
+    """Foot o of each point (n, 2) on its bone segment j1 j2 (n, 2 each), else on the child's
+    segment, else the nearer endpoint (Step 6). Returns o (n, 2)."""
+    def foot(a, b):
+        ab = b - a
+        length2 = (ab * ab).sum(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.where(length2 > 0, ((points - a) * ab).sum(axis=1) / length2, -1.0)
+        return a + u[:, None] * ab, (u >= 0) & (u <= 1)
+
+    own, on_own = foot(j1, j2)
+    child, on_child = foot(child_j1, child_j2)
+    on_child &= has_child
+    nearer = np.where((np.linalg.norm(points - j1, axis=1) <= np.linalg.norm(points - j2, axis=1))[:, None], j1, j2)
+    return np.where(on_own[:, None], own, np.where(on_child[:, None], child, nearer))
+
+
+def sides(points, j1, j2):
+    """(n,) POSITIVE (right of j1 -> j2, y down), NEGATIVE (left), or -1 on the line."""
+    cross = (j2[:, 0] - j1[:, 0]) * (points[:, 1] - j1[:, 1]) - (j2[:, 1] - j1[:, 1]) * (points[:, 0] - j1[:, 0])
+    return np.where(cross > 0, POSITIVE, np.where(cross < 0, NEGATIVE, -1))
+
+
+def ray_differences(points, o, component_bits, subject, *, ray_search=40.0, ray_step=0.5):
+    """d = |so| - |co| for every point (n,) and whether the ray met the component's contour.
+
+    component_bits (n,): the bit of each point's component."""
+    n = len(points)
+    ray = points - o
+    reach = np.sqrt((ray * ray).sum(axis=1))
+    usable = reach > 1e-9
+    direction = ray / np.where(usable, reach, 1.0)[:, None]
+    steps = int(np.ceil(ray_search / ray_step))
+    t = ray_step * np.arange(-steps, steps + 1)
+    pad, stride = subject.pad, subject.stride
+    height, width = subject.filled.shape
+    # samples beyond the padded border read the border (outside the mask)
+    ix = np.clip(np.floor(points[:, 0, None] + t * direction[:, 0, None]).astype(np.int64), -pad, width + pad - 1)
+    iy = np.clip(np.floor(points[:, 1, None] + t * direction[:, 1, None]).astype(np.int64), -pad, height + pad - 1)
+    flat = (iy + pad) * stride + (ix + pad)
+    value = subject.padded_filled[flat]
+    change = value[:, 1:] != value[:, :-1]
+    rows, k = np.nonzero(change)
+    # the inside sample of each change carries the component bits of the nearest outline pixel
+    inside = np.where(value[rows, k], flat[rows, k], flat[rows, k + 1])
+    ours = (subject.padded_bits[inside] & component_bits[rows]) != 0
+    middle = t[k] + 0.5 * ray_step
+    ours &= (middle > -reach[rows]) & usable[rows]
+    rows, k = rows[ours], k[ours]
+    found = np.zeros(n, bool)
+    d = np.zeros(n)
+    if not len(rows):
+        return d, found
+    order = np.lexsort((np.abs(t[k] + 0.5 * ray_step), rows))
+    rows, k = rows[order], k[order]
+    first = np.r_[True, rows[1:] != rows[:-1]]
+    rows, k = rows[first], k[first]
+    # place the crossing where the ray leaves the pixel of the sample before the change
+    px, py = ix[rows, k], iy[rows, k]
+    dx, dy = direction[rows, 0], direction[rows, 1]
+    cx, cy = points[rows, 0], points[rows, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        exit_x = np.where(dx > 0, (px + 1 - cx) / dx, np.where(dx < 0, (px - cx) / dx, np.inf))
+        exit_y = np.where(dy > 0, (py + 1 - cy) / dy, np.where(dy < 0, (py - cy) / dy, np.inf))
+    crossing = np.minimum(exit_x, exit_y)
+    good = crossing > -reach[rows]
+    d[rows[good]] = crossing[good]
+    found[rows[good]] = True
+    return d, found
+
+
+def bone_errors(point_bones, point_sides, d, found, bone_count, min_intersections):
+    """Group per-point differences into E_p, E_n per bone (Eq. 1)."""
+    keep = found & (point_sides >= 0) & (point_bones >= 0)
+    slot = point_bones[keep] * 2 + point_sides[keep]
+    size = bone_count * 2
+    count = np.bincount(slot, minlength=size)
+    total = np.bincount(slot, weights=d[keep], minlength=size)
+    absolute = np.bincount(slot, weights=np.abs(d[keep]), minlength=size)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = np.where(count > 0, total / np.maximum(count, 1), 0.0)
+        ed = np.where(count > 0, absolute / np.maximum(count, 1), 0.0)
+    count = count.reshape(bone_count, 2)
+    return ContourErrors(e.reshape(bone_count, 2), ed.reshape(bone_count, 2), count, count >= min_intersections)
+
+
+def previous_distance(e, ed, e_previous, ed_previous, weight=2.0):
+    """Eq. 2: D(E) = w^k (|e - e'|, |ed - ed'|), k = 1 when e and e' have opposite signs."""
+    e, ed, e_previous, ed_previous = (np.asarray(v, np.float64) for v in (e, ed, e_previous, ed_previous))
+    scale = np.where(e * e_previous < 0, weight, 1.0)
+    return scale * np.abs(e - e_previous), scale * np.abs(ed - ed_previous)
+
+
+def distance_norm(e, ed, e_previous, ed_previous, weight=2.0):
+    """||D(E)|| = d1 + d2."""
+    d1, d2 = previous_distance(e, ed, e_previous, ed_previous, weight)
+    return d1 + d2
+
+
+def torso_error(errors, previous, bones, weight=2.0, invalid_penalty=40.0):
+    """T(E) = sum over the torso bones of ||D(E_p)|| + ||D(E_n)||.
+
+    A side invalid on the previous frame has no reference and adds nothing; a side valid then but
+    invalid now adds `invalid_penalty` (so losing the contour is never a reduction)."""
+    bones = np.asarray(bones, np.int64)
+    now, before = errors.take(bones), previous.take(bones)
+    norm = distance_norm(now.e, now.ed, before.e, before.ed, weight)
+    cost = np.where(before.valid, np.where(now.valid, norm, invalid_penalty), 0.0)
+    return float(cost.sum())
+
+
+def choose_side(errors, previous, bone):
+    """Algorithm 1's pick: of the sides valid now and on the previous frame, the one with the
+    smaller |ed - |e|| (the more consistent side); None when neither is usable."""
+    usable = errors.valid[bone] & previous.valid[bone]
+    if not usable.any():
+        return None
+    spread = np.abs(errors.ed[bone] - np.abs(errors.e[bone]))
+    spread = np.where(usable, spread, np.inf)
+    return int(np.argmin(spread))
+
+
+def rotation_direction(side, e, e_previous):
+    """Algorithm 2: +1 (towards the bone's right side in the image) or -1. For E_p positive when
+    e > e', for E_n the opposite."""
+    positive = 1 if e > e_previous else -1
+    return positive if side == POSITIVE else -positive

@@ -1,0 +1,193 @@
+"""The model's silhouette in the image (Step 5): projection, rasterization and the outer outline.
+
+Pixels follow the core convention: origin at the top-left corner, x right, y down, pixel (x, y)
+covers [x, x+1] x [y, y+1]. A pixel is covered when its centre lies in (or on) a triangle; the
+rasterizer accumulates per-row spans with a running sum, so overlapping triangles make a union
+(OpenCV's fillPoly would XOR them) and there is no Python loop over triangles.
+
+The outer outline's points are snapped onto the projected silhouette edges (mesh edges between a
+front- and a back-facing triangle, or open edges): every point of a mesh's outer outline lies on
+one, and only visible geometry reaches the outer outline, so an edge hidden behind the body never
+becomes contour. Each contour point keeps its edge and the position along it, so it can be moved
+with the skin when the pose changes.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+def project(P, points):
+    """(N, 3) world points through the (3, 4) matrix P -> (N, 2) pixels and (N,) depth (the
+    homogeneous w, which is the camera depth for P = K [R | t])."""
+    P = np.asarray(P, np.float64)
+    homogeneous = np.asarray(points, np.float64) @ P[:, :3].T + P[:, 3]
+    w = homogeneous[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return homogeneous[:, :2] / w[:, None], w
+
+
+def bounding_box(points, shape, margin=2):
+    """(x0, y0, x1, y1) integer box around 2D points, grown by `margin`, clipped to the image."""
+    height, width = shape
+    finite = points[np.isfinite(points).all(axis=1)]
+    if not len(finite):
+        return 0, 0, 0, 0
+    low = np.floor(finite.min(axis=0)).astype(int) - margin
+    high = np.ceil(finite.max(axis=0)).astype(int) + margin
+    return max(low[0], 0), max(low[1], 0), min(high[0], width), min(high[1], height)
+
+
+def rasterize(triangles_2d, shape, box=None):
+    """Union of 2D triangles (F, 3, 2) as a bool mask of `shape` (H, W), or of the sub-image
+    `box` (x0, y0, x1, y1) when given (coordinates stay whole-image pixels)."""
+    x0, y0, x1, y1 = box if box is not None else (0, 0, shape[1], shape[0])
+    width, height = x1 - x0, y1 - y0
+    if width <= 0 or height <= 0:
+        return np.zeros((max(height, 0), max(width, 0)), bool)
+    tri = np.asarray(triangles_2d, np.float64) - (x0, y0)
+    tri = tri[np.isfinite(tri).all(axis=(1, 2))]
+    order = np.argsort(tri[:, :, 1], axis=1, kind="stable")
+    tri = np.take_along_axis(tri, order[:, :, None], axis=1)
+    top, middle, bottom = tri[:, 0], tri[:, 1], tri[:, 2]
+    first = np.maximum(np.ceil(top[:, 1] - 0.5), 0).astype(np.int64)
+    last = np.minimum(np.floor(bottom[:, 1] - 0.5), height - 1).astype(np.int64)
+    rows_per = np.where(bottom[:, 1] > top[:, 1], np.maximum(last - first + 1, 0), 0)
+    owner = np.repeat(np.arange(len(tri)), rows_per)
+    starts = np.repeat(np.cumsum(rows_per) - rows_per, rows_per)
+    rows = first[owner] + np.arange(len(owner)) - starts
+    y = rows + 0.5
+    a, b, c = top[owner], middle[owner], bottom[owner]
+    x_long = _edge_x(a, c, y)
+    upper = y < b[:, 1]
+    x_short = np.where(upper, _edge_x(a, b, y), _edge_x(b, c, y))
+    left = np.ceil(np.minimum(x_long, x_short) - 0.5).astype(np.int64)
+    right = np.floor(np.maximum(x_long, x_short) - 0.5).astype(np.int64)
+    left = np.maximum(left, 0)
+    right = np.minimum(right, width - 1)
+    keep = left <= right
+    rows, left, right = rows[keep], left[keep], right[keep]
+    stride = width + 1
+    size = height * stride
+    coverage = (np.bincount(rows * stride + left, minlength=size)
+                - np.bincount(rows * stride + right + 1, minlength=size))
+    return np.cumsum(coverage.reshape(height, stride)[:, :width], axis=1) > 0
+
+
+def _edge_x(p, q, y):
+    """x where the line through p, q meets height y (p's x for a horizontal edge)."""
+    dy = q[:, 1] - p[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(dy != 0, (y - p[:, 1]) / dy, 0.0)
+    return p[:, 0] + np.clip(t, 0.0, 1.0) * (q[:, 0] - p[:, 0])
+
+
+def outer_outline(mask, offset=(0, 0)):
+    """(N, 2) int pixels of the outer outline(s) of a bool mask (OpenCV's external contours,
+    every boundary pixel), in whole-image coordinates when `mask` is a sub-image at `offset`."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return np.zeros((0, 2), np.int64)
+    return np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.int64) + np.asarray(offset, np.int64)
+
+
+def fill_holes(mask):
+    """The mask with every background region not connected to the image border filled, so only
+    outer outlines remain."""
+    mask = np.asarray(mask, bool)
+    padded = np.pad(mask, 1).astype(np.uint8)
+    flood = padded.copy()
+    cv2.floodFill(flood, None, (0, 0), 2)
+    return (flood != 2)[1:-1, 1:-1]
+
+
+@dataclass
+class ModelContour:
+    """Points of the model's outer outline lying on mesh edges, one row per point."""
+
+    edge: np.ndarray     # (n,) mesh edge index
+    t: np.ndarray        # (n,) position along the edge from its first vertex (0..1)
+    xy: np.ndarray       # (n, 2) pixels
+    mask: np.ndarray     # bool sub-image of the rasterized model
+    box: tuple           # (x0, y0, x1, y1) of `mask` in the image
+
+
+def silhouette_edges(pixels, triangles, faces, open_edge):
+    """(E,) True for edges between a front- and a back-facing triangle, and for open edges."""
+    tri = pixels[triangles]
+    area = ((tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1])
+            - (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0]))
+    facing = np.sign(area)
+    second = np.where(faces[:, 1] >= 0, facing[np.maximum(faces[:, 1], 0)], np.nan)
+    return open_edge | (facing[faces[:, 0]] != second)
+
+
+def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, snap_radius=2, edge_sample=0.5):
+    """The model's outer outline snapped onto its silhouette edges.
+
+    pixels (V, 2), depth (V,): projected vertices. Outline pixels farther than `snap_radius`
+    pixels from every silhouette edge (e.g. where the image border cuts the model) are dropped.
+    """
+    box = bounding_box(pixels, shape, margin=snap_radius + 2)
+    mask = rasterize(pixels[triangles], shape, box)
+    outline = outer_outline(mask, box[:2])
+    candidates = np.flatnonzero(silhouette_edges(pixels, triangles, faces, open_edge))
+    if not len(outline) or not len(candidates):
+        empty = np.zeros(0, np.int64)
+        return ModelContour(empty, np.zeros(0), np.zeros((0, 2)), mask, box)
+    owner = _edge_owner_image(pixels, depth, edges, candidates, box, edge_sample)
+    chosen, distance, t = _snap(outline, owner, pixels, edges, box, snap_radius)
+    keep = chosen >= 0
+    chosen, t = chosen[keep], t[keep]
+    a, b = pixels[edges[chosen, 0]], pixels[edges[chosen, 1]]
+    return ModelContour(chosen, t, a + t[:, None] * (b - a), mask, box)
+
+
+def _edge_owner_image(pixels, depth, edges, candidates, box, spacing):
+    """A sub-image holding, per pixel, the silhouette edge passing through it nearest the camera."""
+    x0, y0, x1, y1 = box
+    width, height = x1 - x0, y1 - y0
+    a, b = pixels[edges[candidates, 0]], pixels[edges[candidates, 1]]
+    length = np.linalg.norm(b - a, axis=1)
+    samples = np.floor(np.nan_to_num(length) / spacing).astype(np.int64) + 2
+    edge_of = np.repeat(np.arange(len(candidates)), samples)
+    starts = np.repeat(np.cumsum(samples) - samples, samples)
+    t = (np.arange(len(edge_of)) - starts) / (samples[edge_of] - 1)
+    points = a[edge_of] + t[:, None] * (b - a)[edge_of]
+    z = depth[edges[candidates, 0]][edge_of] * (1 - t) + depth[edges[candidates, 1]][edge_of] * t
+    ix = np.floor(points[:, 0]).astype(np.int64) - x0
+    iy = np.floor(points[:, 1]).astype(np.int64) - y0
+    inside = (ix >= 0) & (ix < width) & (iy >= 0) & (iy < height) & np.isfinite(z)
+    ix, iy, z, edge_of = ix[inside], iy[inside], z[inside], edge_of[inside]
+    cell = iy * width + ix
+    order = np.lexsort((z, cell))  # by cell, nearest first
+    cell, edge_of = cell[order], edge_of[order]
+    first = np.r_[True, cell[1:] != cell[:-1]]
+    owner = np.full(height * width, -1, np.int64)
+    owner[cell[first]] = candidates[edge_of[first]]
+    return owner.reshape(height, width)
+
+
+def _snap(outline, owner, pixels, edges, box, radius):
+    """For each outline pixel, the nearest owning edge in a (2r+1)^2 window and the foot on it."""
+    x0, y0, x1, y1 = box
+    offsets = np.arange(-radius, radius + 1)
+    dx, dy = np.meshgrid(offsets, offsets)
+    gx = np.clip(outline[:, 0, None] - x0 + dx.ravel(), 0, x1 - x0 - 1)
+    gy = np.clip(outline[:, 1, None] - y0 + dy.ravel(), 0, y1 - y0 - 1)
+    edge = owner[gy, gx]                                     # (n, w)
+    centre = outline + 0.5
+    a = pixels[edges[np.maximum(edge, 0), 0]]
+    b = pixels[edges[np.maximum(edge, 0), 1]]
+    ab = b - a
+    length2 = (ab * ab).sum(axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip(np.where(length2 > 0, ((centre[:, None] - a) * ab).sum(axis=2) / length2, 0.0), 0.0, 1.0)
+    foot = a + t[..., None] * ab
+    distance = np.linalg.norm(foot - centre[:, None], axis=2)
+    distance = np.where(edge >= 0, np.nan_to_num(distance, nan=np.inf), np.inf)
+    best = np.argmin(distance, axis=1)
+    rows = np.arange(len(outline))
+    found = np.isfinite(distance[rows, best])
+    return np.where(found, edge[rows, best], -1), distance[rows, best], t[rows, best]
