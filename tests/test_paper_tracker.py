@@ -1,0 +1,131 @@
+"""The paper's tracker on a known motion: the Quaternius Husky walking by its own Walk action (read
+from Blender frame by frame, plus a forward travel so x translation has work to do), its
+silhouette rasterized through a fixed side-on camera as the subject mask of each frame. Starting
+from the true pose on the first frame, the tracker follows the rest; the figures it reaches are
+held by generous floors (docs/tracker.md has the measured values)."""
+
+import numpy as np
+import pytest
+
+from conftest import data_path
+from contour_mocap.core.camera import FrameCamera, Intrinsics
+from contour_mocap.core.components import TAIL
+from contour_mocap.core.metrics import in_plane_angles, joint_angle_errors, silhouette_iou
+from contour_mocap.core.paper_tracker import TrackerSettings, _skin, track_sequence
+from contour_mocap.core.pose_state import PoseState
+from contour_mocap.core.silhouette import project, rasterize
+from contour_mocap.core.skeleton import forward_kinematics, joint_positions
+from contour_mocap.core.subject_frame import SubjectFrame
+from contour_mocap.core.tracker_model import build_tracker_model
+
+SHAPE = (480, 854)
+FRAMES = 31
+LOCKED = ("Back", "Torso")   # the pelvis end of the spine, locked as the paper locks pelvis and sacrum
+
+
+def test_rasterizer_covers_pixel_centres_and_unions_overlaps():
+    triangle = np.array([[[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]]])
+    # centres (i + 0.5, j + 0.5) with i + j + 1 <= 10: 10 + 9 + ... + 1
+    assert rasterize(triangle, (20, 20)).sum() == 55
+    other = np.array([[[2.0, 2.0], [15.0, 3.0], [4.0, 14.0]]])
+    both = rasterize(np.concatenate([triangle, other]), (20, 20))
+    assert (both == (rasterize(triangle, (20, 20)) | rasterize(other, (20, 20)))).all()
+    assert (rasterize(other, (20, 20), box=(3, 4, 12, 11)) == rasterize(other, (20, 20))[4:11, 3:12]).all()
+
+
+_CACHE = {}
+
+
+def _husky_walk(bpy):
+    """Skeleton, mesh and the Walk action's basis per frame, read from Blender once."""
+    if "husky" in _CACHE:
+        return _CACHE["husky"]
+    from contour_mocap.operators import rig_bridge
+
+    bpy.ops.import_scene.gltf(filepath=str(data_path("quaternius_animated_animals", "Husky.glb")))
+    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    action = bpy.data.actions["Walk"]
+    armature.animation_data.action = action
+    armature.animation_data.action_slot = action.slots[0]
+    skeleton, vertices, triangles, skin = rig_bridge.rig_arrays(armature, rig_bridge.skinned_meshes(armature)[0])
+    start, end = (int(v) for v in action.frame_range)
+    bases = []
+    for frame in range(start, end):          # the last frame repeats the first
+        bpy.context.scene.frame_set(frame)
+        bases.append(rig_bridge.pose_basis(armature, skeleton))
+    _CACHE["husky"] = (skeleton, vertices, triangles, skin, np.array(armature.matrix_world), bases)
+    return _CACHE["husky"]
+
+
+def _scene(bpy, locked=LOCKED, frames=FRAMES, rest_locked=False):
+    skeleton, vertices, triangles, skin, armature_matrix, bases = _husky_walk(bpy)
+    skeleton.locked = np.array([name in locked for name in skeleton.names])
+    model = build_tracker_model(skeleton, vertices, skin, triangles, armature_matrix=armature_matrix)
+    # the animal walks towards -Y with +Z up; the camera looks at its left side from +X
+    subject = SubjectFrame.from_axes(np.zeros(3), np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    centre, size = (low + high) / 2, (high - low)[1]
+    camera_to_world = np.eye(4)
+    camera_to_world[:3, :3] = np.column_stack([[0, 1, 0], [0, 0, 1], [1, 0, 0]])
+    camera_to_world[:3, 3] = [centre[0] + 3 * size, centre[1] + 0.1 * size, centre[2]]
+    P = FrameCamera(Intrinsics(SHAPE[1], SHAPE[0], 1350.0, SHAPE[1] / 2, SHAPE[0] / 2), camera_to_world).projection
+    truth, masks = [], []
+    for frame in range(frames):
+        basis = bases[frame % len(bases)].copy()
+        if rest_locked:
+            basis[skeleton.locked, :3, :3] = np.eye(3)
+        state = PoseState(model, basis)
+        state.translate(subject.axes[:, 0] * 0.02 * size * frame)   # ~9 px of travel per frame
+        truth.append(state.basis.copy())
+        pixels, _ = project(P, _skin(state.skinning_matrices(), skin.joints, model.weights, vertices))
+        masks.append(rasterize(pixels[triangles], SHAPE))
+    return model, subject, P, truth, masks
+
+
+def _angle_errors(model, subject, truth, results):
+    skeleton = model.skeleton
+    bones = np.flatnonzero((model.components >= 0) & (model.components != TAIL) & ~skeleton.locked)
+    errors = []
+    for estimate, true in zip(results[1:], truth[1:]):
+        angles, _ = in_plane_angles(*joint_positions(skeleton, forward_kinematics(skeleton, estimate.basis,
+                                                                                  root=model.armature_matrix)),
+                                    subject.matrix)
+        true_angles, in_plane = in_plane_angles(*joint_positions(skeleton, forward_kinematics(
+            skeleton, true, root=model.armature_matrix)), subject.matrix)
+        # bones pointing across the plane (shoulders) have no meaningful in-plane angle
+        seen = bones[in_plane[bones] > 0.5 * skeleton.lengths[bones]]
+        errors.append(np.degrees(joint_angle_errors(angles, true_angles, model.parents, seen)).mean())
+    return np.array(errors)
+
+
+def test_tracks_the_husky_walk(blender):
+    model, subject, P, truth, masks = _scene(blender)
+    progress = []
+    results = track_sequence(model, truth[0], masks, [P] * FRAMES, subject.matrix, TrackerSettings(),
+                             progress=lambda i, n: progress.append((i, n)))
+    assert progress[-1] == (FRAMES, FRAMES) and len(results) == FRAMES
+    angle_error = _angle_errors(model, subject, truth, results)
+    iou = np.array([r.fit_score for r in results[1:]])
+    held = [silhouette_iou(masks[0], m) for m in masks[1:]]   # not tracking at all
+    print(f"\nmean in-plane joint-angle error {angle_error.mean():.2f} deg, silhouette IoU mean {iou.mean():.3f} "
+          f"min {iou.min():.3f} (holding the first pose: IoU {np.mean(held):.3f})")
+    assert results[0].fit_score == 1.0
+    assert iou.mean() > 0.65 and iou.min() > 0.5
+    assert iou.mean() > np.mean(held) + 0.1
+    assert angle_error.mean() < 22.0
+    # locked bones kept their starting rotation exactly
+    locked = model.skeleton.locked
+    for result in results:
+        assert np.array_equal(result.basis[locked, :3, :3], truth[0][locked, :3, :3])
+
+
+def test_locked_bone_stays_at_rest_rotation_and_run_is_deterministic(blender):
+    model, subject, P, truth, masks = _scene(blender, locked=("Torso2",), frames=4, rest_locked=True)
+    bone = model.skeleton.names.index("Torso2")
+    first = track_sequence(model, truth[0], masks, [P] * 4, subject.matrix, TrackerSettings())
+    assert any(r.counts["rotation_steps"] for r in first[1:]), "the tracker should have rotated something"
+    for result in first:
+        assert np.array_equal(result.basis[bone, :3, :3], np.eye(3))
+    again = track_sequence(model, truth[0], masks, [P] * 4, subject.matrix, TrackerSettings())
+    for a, b in zip(first, again):
+        assert np.array_equal(a.basis, b.basis) and a.fit_score == b.fit_score
