@@ -3,7 +3,8 @@
 A Capture holds the reference model (as the tracker's TrackerModel), the subject frame, and
 lookups for each frame's subject mask (the segmentation cache) and projection (the scene camera),
 so the operators and the headless commands see one set of clear errors: no clip, no masks, no
-camera, no Subject Plane, no reference model.
+camera, no Subject Plane, no reference model. A frame whose mask is missing from the cache (the
+cache deleted or not copied along) is rebuilt by re-segmenting from the cache's key masks.
 """
 
 from dataclasses import dataclass
@@ -11,9 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.segment import SegmentSettings
 from ..core.segment_cache import MaskCache
+from ..core.segment_run import SegmentRun
 from ..core.tracker_model import build_tracker_model
-from . import camera_bridge, rig_bridge
+from . import camera_bridge, rig_bridge, segment_overlay
 from .segment import cache_folder
 from .segment_bridge import clip_index, clip_source
 
@@ -42,6 +45,7 @@ class Capture:
     _cache: MaskCache
     _names: list
     _projections: dict
+    _rebuilt: bool = False
 
     def mask(self, frame):
         index = clip_index(self.clip, frame)
@@ -49,9 +53,30 @@ class Capture:
             raise InputError(f"frame {frame} is outside clip {self.clip.name!r}")
         name = self._names[index]
         if not self._cache.has(name):
-            raise InputError(f"frame {frame} has no subject mask: run Segment Subject over it")
+            self._rebuild(frame, index)
         width, height = self.clip.size
         return self._cache.read(name, (height, width))
+
+    def _rebuild(self, frame, index):
+        """Re-segment the missing masks from the key masks (start frame, corrections) in the cache."""
+        width, height = self.clip.size
+        keys = {self._names.index(k): k for k in self._cache.key_names() if k in self._names}
+        first = min((i for i in keys if i <= index), default=None)
+        if first is None or self._rebuilt:
+            gone = "" if keys else " (the cache has no key masks to rebuild it from)"
+            raise InputError(f"frame {frame} has no subject mask{gone}: run Segment Subject over it")
+        self._rebuilt = True
+        settings = self.clip.contour_mocap_segment
+        end = len(self._names) - 1 if settings.frame_end <= 0 else clip_index(self.clip, settings.frame_end)
+        run = SegmentRun(clip_source(self.clip), self._cache,
+                         {i: self._cache.read(k, (height, width), keys=True) for i, k in keys.items()},
+                         first, max(end, index), SegmentSettings(work_scale=settings.work_scale))
+        while run.step():
+            pass
+        run.finish()
+        segment_overlay.forget(self._cache.folder)
+        if not self._cache.has(self._names[index]):
+            raise InputError(f"frame {frame} has no subject mask: run Segment Subject over it")
 
     def projection(self, frame):
         if frame not in self._projections:
