@@ -121,6 +121,9 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", s
     else:
         bpy.ops.import_scene.gltf(filepath=str(reference))
         armature = next(o for o in scene.objects if o.type == "ARMATURE")
+        armature.animation_data_clear()   # the rig's own actions are not the artist's keys
+        for pose_bone in armature.pose.bones:
+            pose_bone.matrix_basis.identity()
         context.view_layer.objects.active = armature
         _ok(bpy.ops.contour_mocap.make_reference_model(), "Make Reference Model")
     armature = context.active_object

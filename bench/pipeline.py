@@ -26,7 +26,7 @@ from .datasets.contract import Dataset
 SOLVERS = list(TRACKERS)
 
 
-def _pin_tracks(clip, frame, targets, pixels, visible):
+def pin_tracks(clip, frame, targets, pixels, visible):
     """Clip tracks named after bones at the annotated joints of `frame` (Fit Initial Pose reads
     them as pins)."""
     width, height = clip.size
@@ -62,7 +62,7 @@ def run(dataset_dir, reference, options):
     all_pixels, all_visible = dataset.joints_2d()
     order = [dataset.joint_names.index(name) for name in names]
     scene.frame_set(initial + 1)
-    _pin_tracks(clip, initial + 1, targets, all_pixels[initial][order], all_visible[initial][order])
+    pin_tracks(clip, initial + 1, targets, all_pixels[initial][order], all_visible[initial][order])
     context.view_layer.objects.active = armature
     started = time.perf_counter()
     if bpy.ops.contour_mocap.fit_initial_pose() != {"FINISHED"}:

@@ -251,6 +251,9 @@ def fit_initial_pose(model, mask, P, subject_frame, *, start_basis=None, pins=()
             value += settings.pin_weight * float(np.mean(np.square(pin_errors(candidate.world) / pin_scale)))
         return value
 
+    # the model stands in the Subject Plane, nose along its x, back up along its y
+    _move_all(state, _onto_plane(model, state.world, np.asarray(subject_frame, np.float64)))
+
     # coarse placement for each facing: area -> scale, centroid -> in-plane position
     mask_centroid = points.mean(axis=0) + 0.5
     whole = (0, 0, shape[1], shape[0])
@@ -284,6 +287,37 @@ def fit_initial_pose(model, mask, P, subject_frame, *, start_basis=None, pins=()
         outside_fraction=np.count_nonzero(silhouette & ~mask) / max(np.count_nonzero(silhouette), 1),
         pin_errors=errors, evaluations=counter["evaluations"], history=history,
     )
+
+
+def _onto_plane(model, world, subject_frame):
+    """The rigid world motion putting the model's centre at the subject frame's origin with its
+    head-ward direction along the frame's x and its paws-to-back direction along its y.
+
+    The directions come from the components: head bones against hind-leg roots, torso against
+    leg tips. Without a head or legs the model keeps its orientation and is only moved.
+    """
+    from .components import HEAD, LEGS, TORSO
+
+    heads = world[:, :3, 3]
+    tails = heads + world[:, :3, 1] * model.skeleton.lengths[:, None]
+    components = model.components
+    centre = heads.mean(axis=0)
+    legs = np.isin(components, LEGS)
+    hind = np.isin(components, LEGS[2:])
+    linear = np.eye(3)
+    if (components == HEAD).any() and hind.any() and legs.any() and (components == TORSO).any():
+        forward = heads[components == HEAD].mean(axis=0) - heads[hind].mean(axis=0)
+        up = heads[components == TORSO].mean(axis=0) - tails[legs].mean(axis=0)
+        x = forward / np.linalg.norm(forward)
+        y = up - (up @ x) * x
+        if np.linalg.norm(y) > 1e-9:
+            y /= np.linalg.norm(y)
+            model_axes = np.column_stack([x, y, np.cross(x, y)])
+            plane_axes = subject_frame[:3, :3] / np.linalg.norm(subject_frame[:3, :3], axis=0)
+            linear = plane_axes @ model_axes.T
+    motion = _about(centre, linear)
+    motion[:3, 3] += subject_frame[:3, 3] - centre
+    return motion
 
 
 def _plane_shift(P, centre, plane_axes, from_pixel, to_pixel):

@@ -23,6 +23,12 @@ def add_default_dog(context, name="Default Dog"):
     bone_names = [bone.name for bone in asf.bones]
     weights = read_wgt(ASSETS / "default_dog.wgt", joints=bone_names + ["root"], vertex_count=len(mesh_data.vertices))
     armature, _ = asf_armature.create_armature(context, asf, name=name)
+    plane = getattr(context.scene, "contour_mocap_camera", None)
+    plane = plane.subject_plane if plane is not None else None
+    if plane is not None:
+        # the dog is built in the subject frame (nose +x, up +y): stand it on the Subject Plane
+        matrix = plane.matrix_world.normalized()
+        armature.matrix_world = matrix
     mesh = rig_bridge.create_skinned_mesh(context, f"{name} Skin", mesh_data.vertices, mesh_data.triangles, armature)
     rig_bridge.set_vertex_groups(mesh, weights.joints, SkinWeights(weights.indices, weights.weights))
     return armature

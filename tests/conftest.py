@@ -18,18 +18,21 @@ def data_path(*parts):
     return path
 
 
-_registered = False
+def ensure_registered():
+    """Register the extension once per test process (whoever needs it first)."""
+    import bpy
+    import contour_mocap
+
+    if not hasattr(bpy.types, "CONTOUR_MOCAP_OT_import_asf"):
+        contour_mocap.register()
+    return bpy
 
 
 @pytest.fixture
 def blender():
     """bpy with an empty factory scene and the extension registered once per session."""
-    global _registered
     import bpy
-    import contour_mocap
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    if not _registered:
-        contour_mocap.register()
-        _registered = True
+    ensure_registered()
     yield bpy

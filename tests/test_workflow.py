@@ -1,0 +1,205 @@
+"""The artist's workflow through the real operators on footage rendered by the test: a capture
+scene (clip, camera, Subject Plane, default dog, segmentation), Fit Initial Pose, Track Forward,
+a correction keyed by hand and Propagate Correction; the headless command gives the same keys."""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import DATA, REPO, ensure_registered
+
+FRAMES = 34
+SIZE = (320, 180)
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory):
+    """A saved capture scene of the demo footage, built once per module through the operators."""
+    from contour_mocap.bench import capture_scene, datasets
+
+    ensure_registered()
+    root = tmp_path_factory.mktemp("workflow")
+    dataset = datasets.build("demo", root / "datasets", DATA, FRAMES, SIZE)
+    blend = root / "scene.blend"
+    capture_scene.build(dataset.root, blend, camera="known")
+    return dataset, blend
+
+
+def _open(bpy, blend, tmp_path):
+    """A private copy of the scene (and its mask cache) for one test, beside the original so the
+    footage's relative path still holds."""
+    target = blend.with_name(f"{tmp_path.parent.name}_{tmp_path.name}.blend")
+    shutil.copyfile(blend, target)
+    masks = blend.with_name(f"{blend.stem}_masks")
+    shutil.copytree(masks, target.with_name(f"{target.stem}_masks"))
+    bpy.ops.wm.open_mainfile(filepath=str(target))
+    return target
+
+
+def _pose_keys(armature):
+    from bpy_extras import anim_utils
+
+    animation = armature.animation_data
+    channelbag = anim_utils.action_get_channelbag_for_slot(animation.action, animation.action_slot)
+    keys = {}
+    for curve in channelbag.fcurves:
+        if curve.data_path.startswith("pose.bones"):
+            points = np.empty(len(curve.keyframe_points) * 2)
+            curve.keyframe_points.foreach_get("co", points)
+            keys[(curve.data_path, curve.array_index)] = points.reshape(-1, 2)
+    return keys
+
+
+def _keyed_frames(keys):
+    return sorted({int(f) for points in keys.values() for f in points[:, 0]})
+
+
+def _model_iou(bpy, dataset, frames):
+    from contour_mocap.core.fit import silhouette_of
+    from contour_mocap.core.metrics import silhouette_iou
+    from contour_mocap.core.skeleton import forward_kinematics
+    from contour_mocap.operators import capture, rig_bridge
+
+    scene_capture = capture.gather(bpy.context)
+    model = scene_capture.model
+    scores = []
+    for frame in frames:
+        bpy.context.scene.frame_set(frame)
+        world = forward_kinematics(model.skeleton, rig_bridge.pose_basis(scene_capture.armature, model.skeleton),
+                                   root=model.armature_matrix)
+        silhouette = silhouette_of(model, world, scene_capture.projection(frame), SIZE[::-1])
+        scores.append(silhouette_iou(silhouette, dataset.read_mask(frame - 1)))
+    return np.array(scores)
+
+
+def _pin_joints(bpy, dataset):
+    """The artist's joint pins on frame 1: clip tracks named after bones at the true joints."""
+    from contour_mocap.bench.datasets.joint_targets import joint_targets
+    from contour_mocap.bench.pipeline import pin_tracks
+
+    targets = joint_targets(dataset, "default_dog")
+    pixels, visible = dataset.joints_2d()
+    order = [dataset.joint_names.index(name) for name in targets]
+    pin_tracks(bpy.context.scene.active_clip, 1, targets, pixels[0][order], visible[0][order])
+
+
+def test_fit_then_track_keys_every_frame(blender, scene_file, tmp_path):
+    bpy = blender
+    dataset, blend = scene_file
+    _open(bpy, blend, tmp_path)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    _pin_joints(bpy, dataset)
+    assert bpy.ops.contour_mocap.fit_initial_pose() == {"FINISHED"}
+    assert bpy.ops.contour_mocap.track_forward(solver="silhouette") == {"FINISHED"}
+    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    keys = _pose_keys(armature)
+    assert _keyed_frames(keys) == list(range(1, FRAMES + 1))
+    scores = _model_iou(bpy, dataset, range(2, FRAMES + 1))
+    print(f"keyed model vs ground-truth masks: mean IoU {scores.mean():.3f}, min {scores.min():.3f}")
+    assert scores[:5].mean() > 0.6 and scores.mean() > 0.45 and scores.min() > 0.25
+
+
+def test_paper_tracker_runs_through_the_operator(blender, scene_file, tmp_path):
+    bpy = blender
+    _, blend = scene_file
+    _open(bpy, blend, tmp_path)
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False) == {"FINISHED"}
+    assert bpy.ops.contour_mocap.track_forward(frame_count=2, solver="paper") == {"FINISHED"}
+    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    assert _keyed_frames(_pose_keys(armature)) == [1, 2, 3]
+
+
+def test_correction_survives_track_and_propagate(blender, scene_file, tmp_path):
+    bpy = blender
+    _, blend = scene_file
+    _open(bpy, blend, tmp_path)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False)
+    bpy.ops.contour_mocap.track_forward(frame_count=16, solver="silhouette")
+    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    tracked = _pose_keys(armature)
+
+    # the artist corrects frame 9: bends a leg and keys it
+    scene.frame_set(9)
+    bone = armature.pose.bones["lhumerus"]
+    bone.rotation_euler[2] += 0.35
+    bone.keyframe_insert("rotation_euler", frame=9)
+    corrected = {k: v.copy() for k, v in _pose_keys(armature).items()}
+
+    # tracking again from frame 1 stops before the corrected frame
+    scene.frame_set(1)
+    assert bpy.ops.contour_mocap.track_forward(frame_count=16, solver="silhouette") == {"FINISHED"}
+    after_track = _pose_keys(armature)
+    for channel, points in corrected.items():
+        at_nine = points[points[:, 0] == 9]
+        assert np.array_equal(after_track[channel][after_track[channel][:, 0] == 9], at_nine), channel
+
+    # propagating from the correction changes the neighbours toward it, never the correction
+    scene.frame_set(9)
+    assert bpy.ops.contour_mocap.propagate_correction(frame_count=4, solver="silhouette") == {"FINISHED"}
+    after = _pose_keys(armature)
+    path = ('pose.bones["lhumerus"].rotation_euler', 2)
+    for channel, points in corrected.items():
+        assert np.array_equal(after[channel][after[channel][:, 0] == 9], points[points[:, 0] == 9]), channel
+    value = lambda keys, frame: float(keys[path][keys[path][:, 0] == frame][0, 1])  # noqa: E731
+    target = value(corrected, 9)
+    moved = [abs(value(after, f) - target) < abs(value(tracked, f) - target) for f in (8, 10)]
+    assert any(moved), "propagation should pull at least one neighbour toward the correction"
+
+
+def test_headless_command_gives_the_operators_keys(blender, scene_file, tmp_path):
+    bpy = blender
+    _, blend = scene_file
+    headless = _open(bpy, blend, tmp_path / "a")
+    command = [str(REPO / "tools" / "contour-mocap"), "track", "--blend", str(headless), "--start", "1", "--end", "6",
+               "--solver", "silhouette", "--save"]
+    finished = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert finished.returncode == 0, finished.stderr[-2000:]
+    assert '"flagged"' in finished.stdout.strip().splitlines()[-1]
+    bpy.ops.wm.open_mainfile(filepath=str(headless))
+    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    from_command = _pose_keys(armature)
+
+    _open(bpy, blend, tmp_path / "b")
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.contour_mocap.track_forward(frame_count=5, solver="silhouette") == {"FINISHED"}
+    from_operator = _pose_keys(next(o for o in bpy.context.scene.objects if o.type == "ARMATURE"))
+    assert from_command.keys() == from_operator.keys() and from_command
+    for channel in from_command:
+        assert np.array_equal(from_command[channel], from_operator[channel]), channel
+
+
+def test_stopping_halfway_keeps_only_finished_frames(blender, scene_file, tmp_path):
+    bpy = blender
+    from contour_mocap.operators.tracking import CONTOUR_MOCAP_OT_track_forward
+
+    _, blend = scene_file
+    _open(bpy, blend, tmp_path)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    assert armature.animation_data is None or armature.animation_data.action is None
+
+    class Report:
+        messages = []
+
+        def report(self, level, message):
+            self.messages.append((level, message))
+
+    # the modal path: prepare, a few timer ticks' worth of frames, then Esc
+    operator = Report()
+    operator.frame_count, operator.solver = 10, "silhouette"
+    for name in ("_prepare", "_make_runs", "_step", "_finish", "_done_count"):
+        setattr(operator, name, getattr(CONTOUR_MOCAP_OT_track_forward, name).__get__(operator))
+    operator._prepare(bpy.context)
+    for _ in range(3):
+        operator._step()
+    assert operator._finish(bpy.context, stopped=True) == {"FINISHED"}
+    assert _keyed_frames(_pose_keys(armature)) == [2, 3, 4]
+    assert "stopped" in operator.messages[-1][1]
