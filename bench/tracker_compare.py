@@ -140,7 +140,7 @@ def compare(dataset_dir, frames=None, trackers=("paper", "silhouette")):
     rows = {}
     for name in trackers:
         tracker = TRACKERS[name]
-        began = time.perf_counter()
+        began, began_cpu = time.perf_counter(), time.process_time()
         state = tracker.start_tracking(model, bases[start], masks[0], cameras[start].projection, subject)
         tracked, flagged = [], 0
         for f, mask in zip(order[1:], masks[1:]):
@@ -148,8 +148,9 @@ def compare(dataset_dir, frames=None, trackers=("paper", "silhouette")):
             state = result.state
             tracked.append(result.basis)
             flagged += bool(getattr(result, "flagged", False))
-        seconds = time.perf_counter() - began
+        seconds, cpu = time.perf_counter() - began, time.process_time() - began_cpu
         rows[name] = {**score(model, dataset, tracked, order[1:]), "fps": len(tracked) / seconds,
+                      "cpu_fps": len(tracked) / cpu,
                       "frames": len(tracked), "flagged": flagged}
         print(dataset.name, name, json.dumps({k: round(v, 3) for k, v in rows[name].items()}), flush=True)
     return rows

@@ -39,10 +39,12 @@ def local_axis_rotations(world, bones, axes_world, angles):
     frames = world[bones, :3, :3]
     frames = frames / np.linalg.norm(frames, axis=1, keepdims=True)
     local_axes = np.einsum("rji,rj->ri", frames, axes_world)
+    x, y, z = (local_axes / np.linalg.norm(local_axes, axis=1, keepdims=True)).T
+    zero = np.zeros_like(x)
+    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], -2)
+    angles = np.asarray(angles, np.float64)[:, None, None]
     out = np.tile(np.eye(4), (len(bones), 1, 1))
-    for row, (axis, angle) in enumerate(zip(local_axes, angles)):
-        if angle:
-            out[row, :3, :3] = axis_angle_matrix(axis / np.linalg.norm(axis), angle)
+    out[:, :3, :3] = np.eye(3) + np.sin(angles) * k + (1 - np.cos(angles)) * (k @ k)
     return out
 
 
@@ -105,12 +107,20 @@ def point_jacobian(model, world, freedoms, subject_axes, points, joints, coeffic
     position = points.sum(axis=1)                                      # (n, 3)
     columns = []
     if len(freedoms.bones):
-        inside = model.subtree[freedoms.bones][:, joints]               # (R, n, M)
-        mass = np.einsum("rnm,nm->nr", inside, coefficients)            # (n, R)
-        first = np.einsum("rnm,nmi->nri", inside, points)              # (n, R, 3)
-        heads = world[freedoms.bones, :3, 3]                            # (R, 3)
+        # per point, the coefficient mass and first moment of each bone's influences, then
+        # summed over each freedom's subtree by one matrix product
+        n, m = joints.shape
+        count = len(model.parents)
+        flat = (np.arange(n)[:, None] * count + joints).ravel()
+        mass_j = np.bincount(flat, coefficients.ravel(), minlength=n * count).reshape(n, count)
+        first_j = np.stack([np.bincount(flat, points[..., i].ravel(), minlength=n * count) for i in range(3)],
+                           axis=1).reshape(n, count, 3)
+        subtree = model.subtree[freedoms.bones].T.astype(np.float64)  # (J, R)
+        mass = mass_j @ subtree                                           # (n, R)
+        first = np.transpose(np.transpose(first_j, (0, 2, 1)) @ subtree, (0, 2, 1))   # (n, R, 3)
+        heads = world[freedoms.bones, :3, 3]                              # (R, 3)
         arm = first - mass[:, :, None] * heads[None]
-        axes = subject_axes[:, freedoms.axes].T                         # (R, 3)
+        axes = subject_axes[:, freedoms.axes].T                           # (R, 3)
         columns.append(np.cross(np.broadcast_to(axes, arm.shape), arm))
     n = len(position)
     if freedoms.translate:

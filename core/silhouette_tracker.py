@@ -45,13 +45,14 @@ class SilhouetteTrackerSettings:
     """Every constant of the tracker. Pixels are working pixels (image pixels x `scale`)."""
 
     scale: float = 0.5                  # resolution the fit works at
-    iterations: int = 12                # Levenberg-Marquardt evaluations per frame
+    iterations: int = 8                 # Levenberg-Marquardt evaluations per frame
     tolerance: float = 1e-3             # stop when an accepted step gains less than this share
     robust_px: float = 2.0              # Huber scale of the contour residuals
     outlier_px: float = 40.0            # residuals beyond this are dropped
     subject_weight: float = 1.0         # subject-to-model term against model-to-subject
     outline_step: int = 3               # every n-th subject outline pixel is sampled
     contour_stride: int = 3             # every n-th model outline point is fitted
+    refresh_every: int = 3              # steps between re-extractions of the model outline
     prior_deg: float = 20.0             # sigma of a bone's rotation away from the prediction
     prior_px: float = 6.0               # sigma of the root's motion away from the prediction
     velocity_share: float = 0.7         # share of the last frame's motion predicted again
@@ -63,7 +64,7 @@ class SilhouetteTrackerSettings:
     swap_test: bool = True              # refit overlapping leg pairs from the swapped hypothesis
     swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
     swap_margin: float = 0.05           # the swap wins only if it costs this share less
-    swap_iterations: int = 4
+    swap_iterations: int = 2
     min_confidence: float = 0.5         # frames below are flagged
 
     def __post_init__(self):
@@ -127,21 +128,28 @@ def _matrix(value):
 class _Linearization:
     """Residuals and normal equations of the data term at one pose."""
 
-    def __init__(self, fit, basis, world):
+    def __init__(self, fit, basis, world, outline_of=None):
+        """outline_of: an earlier linearization whose outline points (mesh edge and position on
+        it) are re-used, moved by skinning, instead of re-extracting the outline."""
         self.basis, self.world = basis, world
         model, settings, field_ = fit.model, fit.settings, fit.field
         skinning = world @ model.inverse_rest
-        blended = np.einsum("vk,vkij->vij", model.weights, skinning[model.skin.joints, :3, :])
-        vertices = np.einsum("vij,vj->vi", blended[:, :, :3], model.rest_vertices) + blended[:, :, 3]
-        pixels, depth = project(fit.P, vertices)
-        contour = model_contour(pixels, depth, model.triangles, model.edges, model.edge_faces, model.open_edge,
-                                field_.mask.shape, snap_radius=1, edge_sample=0.5)
-        self.model_mask, self.box = contour.mask, contour.box
-        bones = model.edge_bone[contour.edge]
-        keep = bones >= 0
-        keep[keep] = model.components[bones[keep]] >= 0
-        keep[np.arange(len(keep)) % settings.contour_stride != 0] = False
-        edge, t, bones = contour.edge[keep], contour.t[keep], bones[keep]
+        if outline_of is None:
+            blended = np.einsum("vk,vkij->vij", model.weights, skinning[model.skin.joints, :3, :])
+            vertices = np.einsum("vij,vj->vi", blended[:, :, :3], model.rest_vertices) + blended[:, :, 3]
+            pixels, depth = project(fit.P, vertices)
+            contour = model_contour(pixels, depth, model.triangles, model.edges, model.edge_faces,
+                                    model.open_edge, field_.mask.shape, snap_radius=1, edge_sample=0.5)
+            self.model_mask, self.box = contour.mask, contour.box
+            bones = model.edge_bone[contour.edge]
+            keep = bones >= 0
+            keep[keep] = model.components[bones[keep]] >= 0
+            keep[np.arange(len(keep)) % settings.contour_stride != 0] = False
+            edge, t, bones = contour.edge[keep], contour.t[keep], bones[keep]
+        else:
+            self.model_mask, self.box = None, None
+            edge, t, bones = outline_of.edge, outline_of.t, outline_of.bones
+        self.edge, self.t, self.bones = edge, t, bones
         self.component = model.components[bones]
         self.tracked = fit.tracked_component[self.component]
         ends = model.edges[edge]                                            # (n, 2)
@@ -166,7 +174,7 @@ class _Linearization:
         use_m = self.tracked & (np.abs(r_m) <= settings.outlier_px)
         outline = fit.field.outline
         if len(self.xy) and len(outline):
-            d2 = ((outline[:, None, :] - self.xy[None]) ** 2).sum(axis=2)
+            d2 = (self.xy ** 2).sum(axis=1)[None] - 2.0 * outline @ self.xy.T
             nearest = np.argmin(d2, axis=1)
             offset = self.xy[nearest] - outline                                # (m, 2)
             r_s = np.linalg.norm(offset, axis=1)
@@ -229,9 +237,11 @@ class _FrameFit:
     def world_of(self, basis):
         return forward_kinematics(self.model.skeleton, basis, root=self.model.armature_matrix)
 
-    def linearize(self, basis, world):
+    def linearize(self, basis, world, outline_of=None):
         self.counts["evaluations"] += 1
-        return _Linearization(self, basis, world)
+        if outline_of is None:
+            self.counts["outlines"] = self.counts.get("outlines", 0) + 1
+        return _Linearization(self, basis, world, outline_of)
 
     def prior_widths(self, world):
         """(N,) sigma per freedom: radians for rotations, metres for the root's translation."""
@@ -264,8 +274,9 @@ class _FrameFit:
         return trial_basis, trial_world, delta
 
     def solve(self, basis, world, iterations):
-        """Levenberg-Marquardt from (basis, world), the prior centred there. Returns the final
-        linearization and the total increment."""
+        """Levenberg-Marquardt from (basis, world), the prior centred there. The outline is
+        re-extracted every `refresh_every` steps (costs are compared on one point set). Returns
+        the final linearization (with a fresh outline) and the total increment."""
         settings = self.settings
         inverse_var = 1.0 / self.prior_widths(world) ** 2
         total = np.zeros(self.freedoms.size)
@@ -274,7 +285,12 @@ class _FrameFit:
         lam = settings.damping
         max_step = np.radians(settings.max_step_deg)
         rotations = len(self.freedoms.bones)
+        since = 0
         for _ in range(iterations - 1):
+            if since >= settings.refresh_every:
+                current = self.linearize(current.basis, current.world)
+                cost = current.cost + 0.5 * float((inverse_var * total ** 2).sum())
+                since = 0
             H = current.H + np.diag(inverse_var)
             g = current.g + inverse_var * total
             A = H + lam * np.diag(np.diag(H))
@@ -283,7 +299,8 @@ class _FrameFit:
             if largest > max_step:
                 delta *= max_step / largest
             trial_basis, trial_world, delta = self.step_with_limits(current.basis, current.world, delta, basis)
-            trial = self.linearize(trial_basis, trial_world)
+            trial = self.linearize(trial_basis, trial_world, current)
+            since += 1
             trial_cost = trial.cost + 0.5 * float((inverse_var * (total + delta) ** 2).sum())
             if trial_cost < cost:
                 gain = (cost - trial_cost) / max(cost, 1e-12)
@@ -294,6 +311,8 @@ class _FrameFit:
                     break
             else:
                 lam *= 10.0
+        if current.model_mask is None:
+            current = self.linearize(current.basis, current.world)
         return current, total
 
 

@@ -45,7 +45,7 @@ def test_gallop_paper_tracker_drifts_silhouette_tracker_holds(gallop):
     _, paper = track(paper_tracker, model, bases[0], masks, projections)
     results, ours = track(silhouette_tracker, model, bases[0], masks, projections)
     print("paper IoU", np.round(paper, 3), "silhouette IoU", np.round(ours, 3))
-    # measured: paper 0.86 0.66 0.55 0.52 0.50; silhouette 0.91 0.84 0.81 0.82 0.82
+    # measured: paper 0.86 0.66 0.55 0.52 0.50; silhouette 0.90 0.85 0.81 0.85 0.89
     assert paper[-1] < 0.6
     assert ours.min() > 0.72 and ours.mean() > paper.mean() + 0.12
     assert all(0.0 <= r.confidence <= 1.0 for r in results)
@@ -64,7 +64,7 @@ def test_swapped_leg_start(gallop):
     _, paper = track(paper_tracker, model, basis, masks[:4], projections[:4])
     _, ours = track(silhouette_tracker, model, basis, masks[:4], projections[:4])
     print("swapped start: paper IoU", np.round(paper, 3), "silhouette IoU", np.round(ours, 3))
-    # measured: paper 0.82 0.70 0.59; silhouette 0.92 0.83 0.76
+    # measured: paper 0.82 0.70 0.59; silhouette 0.91 0.83 0.77
     assert ours.min() > 0.7
     assert ours.mean() > paper.mean() + 0.05
 
