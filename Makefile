@@ -26,6 +26,8 @@ demo: venv
 
 bench: venv
 	$(PY) -m bench.run_all
+	FUZZ_EXAMPLES=20000 $(PY) -m pytest tests/test_fuzz_parsers.py -q
+	$(PY) -m bench.long_footage
 
 package: venv
 	$(PY) tools/build_package.py
