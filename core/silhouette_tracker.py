@@ -49,13 +49,13 @@ class SilhouetteTrackerSettings:
     tolerance: float = 1e-3             # stop when an accepted step gains less than this share
     robust_px: float = 2.0              # Huber scale of the contour residuals
     outlier_px: float = 40.0            # residuals beyond this are dropped
-    subject_weight: float = 1.0         # subject-to-model term against model-to-subject
+    subject_weight: float = 1.5         # subject-to-model term against model-to-subject
     outline_step: int = 3               # every n-th subject outline pixel is sampled
     contour_stride: int = 3             # every n-th model outline point is fitted
     refresh_every: int = 3              # steps between re-extractions of the model outline
     prior_deg: float = 20.0             # sigma of a bone's rotation away from the prediction
     prior_px: float = 6.0               # sigma of the root's motion away from the prediction
-    velocity_share: float = 0.7         # share of the last frame's motion predicted again
+    velocity_share: float = 0.4         # share of the last frame's motion predicted again
     damping: float = 1e-2               # initial Levenberg-Marquardt lambda
     max_step_deg: float = 25.0          # largest rotation of one bone in one step
     track_tail: bool = True             # the paper leaves the tail out; here it is tracked
