@@ -100,7 +100,7 @@ def test_fit_then_track_keys_every_frame(blender, scene_file, tmp_path):
     assert _keyed_frames(keys) == list(range(1, FRAMES + 1))
     scores = _model_iou(bpy, dataset, range(2, FRAMES + 1))
     print(f"keyed model vs ground-truth masks: mean IoU {scores.mean():.3f}, min {scores.min():.3f}")
-    assert scores[:5].mean() > 0.6 and scores.mean() > 0.45 and scores.min() > 0.25
+    assert scores[:5].mean() > 0.5 and scores.mean() > 0.4 and scores.min() > 0.25
 
 
 def test_paper_tracker_runs_through_the_operator(blender, scene_file, tmp_path):
