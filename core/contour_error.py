@@ -54,7 +54,7 @@ class SubjectContour:
     outline: np.ndarray         # (N, 2) int pixels
     outline_bits: np.ndarray    # (N,) uint8 component bits per outline pixel
     bits_map: np.ndarray        # (H, W) uint8: bits of the outline pixel nearest each pixel
-    pad: int = 64               # flat copies with a border of `pad` pixels, for the ray search
+    pad: int = 88               # flat copies with a border of `pad` pixels, for the ray search
     padded_filled: np.ndarray = None
     padded_bits: np.ndarray = None
 
@@ -102,7 +102,7 @@ def nearest_labels(targets, seeds_xy, seed_values, shape, max_distance=None):
     return result
 
 
-def subject_contour(mask, model_xy, model_components, *, boxes=None, max_distance=None, pad=64):
+def subject_contour(mask, model_xy, model_components, *, boxes=None, max_distance=None, pad=88):
     """The subject's outline with components: each outline pixel takes the component of the
     nearest model contour point (the previous frame's pose), unless the artist drew boxes.
 
@@ -135,14 +135,16 @@ def feet(points, j1, j2, child_j1, child_j2, has_child):
     def foot(a, b):
         ab = b - a
         length2 = (ab * ab).sum(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.where(length2 > 0, ((points - a) * ab).sum(axis=1) / length2, -1.0)
+        degenerate = length2 <= 0
+        u = ((points - a) * ab).sum(axis=1) / np.where(degenerate, 1.0, length2)
+        u[degenerate] = -1.0
         return a + u[:, None] * ab, (u >= 0) & (u <= 1)
 
     own, on_own = foot(j1, j2)
     child, on_child = foot(child_j1, child_j2)
     on_child &= has_child
-    nearer = np.where((np.linalg.norm(points - j1, axis=1) <= np.linalg.norm(points - j2, axis=1))[:, None], j1, j2)
+    to_j1, to_j2 = points - j1, points - j2
+    nearer = np.where(((to_j1 * to_j1).sum(axis=1) <= (to_j2 * to_j2).sum(axis=1))[:, None], j1, j2)
     return np.where(on_own[:, None], own, np.where(on_child[:, None], child, nearer))
 
 
@@ -165,9 +167,15 @@ def ray_differences(points, o, component_bits, subject, *, ray_search=40.0, ray_
     t = ray_step * np.arange(-steps, steps + 1)
     pad, stride = subject.pad, subject.stride
     height, width = subject.filled.shape
-    # samples beyond the padded border read the border (outside the mask)
-    ix = np.clip(np.floor(points[:, 0, None] + t * direction[:, 0, None]).astype(np.int64), -pad, width + pad - 1)
-    iy = np.clip(np.floor(points[:, 1, None] + t * direction[:, 1, None]).astype(np.int64), -pad, height + pad - 1)
+    # a point farther than the search from the image cannot reach it: its rays stay outside
+    reach_image = ((points[:, 0] > -ray_search - 1) & (points[:, 0] < width + ray_search + 1)
+                   & (points[:, 1] > -ray_search - 1) & (points[:, 1] < height + ray_search + 1))
+    usable &= reach_image
+    start = np.where(reach_image[:, None], points, 0.0)
+    if pad < 2 * ray_search + 3:
+        raise ValueError("the subject's padding is too small for this ray search")
+    ix = np.floor(start[:, 0, None] + t * direction[:, 0, None]).astype(np.int64)
+    iy = np.floor(start[:, 1, None] + t * direction[:, 1, None]).astype(np.int64)
     flat = (iy + pad) * stride + (ix + pad)
     value = subject.padded_filled[flat]
     change = value[:, 1:] != value[:, :-1]
@@ -190,9 +198,9 @@ def ray_differences(points, o, component_bits, subject, *, ray_search=40.0, ray_
     px, py = ix[rows, k], iy[rows, k]
     dx, dy = direction[rows, 0], direction[rows, 1]
     cx, cy = points[rows, 0], points[rows, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        exit_x = np.where(dx > 0, (px + 1 - cx) / dx, np.where(dx < 0, (px - cx) / dx, np.inf))
-        exit_y = np.where(dy > 0, (py + 1 - cy) / dy, np.where(dy < 0, (py - cy) / dy, np.inf))
+    safe_x, safe_y = np.where(dx != 0, dx, 1.0), np.where(dy != 0, dy, 1.0)
+    exit_x = np.where(dx > 0, (px + 1 - cx) / safe_x, np.where(dx < 0, (px - cx) / safe_x, np.inf))
+    exit_y = np.where(dy > 0, (py + 1 - cy) / safe_y, np.where(dy < 0, (py - cy) / safe_y, np.inf))
     crossing = np.minimum(exit_x, exit_y)
     good = crossing > -reach[rows]
     d[rows[good]] = crossing[good]
@@ -208,9 +216,8 @@ def bone_errors(point_bones, point_sides, d, found, bone_count, min_intersection
     count = np.bincount(slot, minlength=size)
     total = np.bincount(slot, weights=d[keep], minlength=size)
     absolute = np.bincount(slot, weights=np.abs(d[keep]), minlength=size)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        e = np.where(count > 0, total / np.maximum(count, 1), 0.0)
-        ed = np.where(count > 0, absolute / np.maximum(count, 1), 0.0)
+    e = total / np.maximum(count, 1)
+    ed = absolute / np.maximum(count, 1)
     count = count.reshape(bone_count, 2)
     return ContourErrors(e.reshape(bone_count, 2), ed.reshape(bone_count, 2), count, count >= min_intersections)
 

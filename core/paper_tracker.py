@@ -121,7 +121,7 @@ class _FrameFit:
         self.refresh()
         self.subject = subject_contour(self.mask, self.contour_xy, model.components[self.point_bone],
                                        max_distance=settings.assign_max_distance_px, boxes=boxes,
-                                       pad=int(np.ceil(settings.ray_search_px)) + 2)
+                                       pad=2 * int(np.ceil(settings.ray_search_px)) + 4)
         self.metres_per_px = self._metres_per_pixel()
 
     # --- the model contour ------------------------------------------------------------------
@@ -176,7 +176,8 @@ class _FrameFit:
         ends = np.einsum("nek,nekij,nej->nei", self.point_weights[points],
                          skinning[self.point_joints[points], :3, :], self.point_rest[points])
         t = self.point_t[points, None]
-        c, _ = project(self.P, ends[:, 0] * (1 - t) + ends[:, 1] * t)
+        homogeneous = (ends[:, 0] * (1 - t) + ends[:, 1] * t) @ self.P[:, :3].T + self.P[:, 3]
+        c = homogeneous[:, :2] / homogeneous[:, 2:]
         heads, tails = self._joints_2d()
         child = model.fallback_child[bones]
         o = feet(c, heads[bones], tails[bones], heads[child], tails[child], child >= 0)
@@ -217,11 +218,13 @@ class _FrameFit:
         scale = np.hypot(*velocity) * np.hypot(*direction)
         return 0 if scale == 0 or abs(dot) < 1e-6 * scale else (1 if dot > 0 else -1)
 
-    def step_bone(self, bone):
-        """Algorithm 1's inner loop for one bone; True when at least one step was kept."""
+    def step_bone(self, bone, errors=None):
+        """Algorithm 1's inner loop for one bone; True when at least one step was kept.
+        `errors`: the bone's current E if already known."""
         previous, weight = self.previous, self.settings.previous_weight
         points = self.points_of(bone)
-        errors = self.evaluate(points)
+        if errors is None:
+            errors = self.evaluate(points)
         # the side is picked once per loop: re-picking it every step lets the two sides take
         # turns undoing each other's step, each one "reducing" its own ||D||, forever
         side = choose_side(errors, previous, bone)
@@ -272,10 +275,22 @@ class _FrameFit:
         for pass_index in range(self.settings.max_passes):
             if pass_index and self.settings.refresh == "pass":
                 self.refresh()
+            tried = [b for b in bones if self.dirty[b] and self.starts[b + 1] > self.starts[b]]
+            if not tried:
+                break
+            # one batched evaluation gives every tried bone its starting E (per-point work and
+            # per-bone sums are the same as one bone at a time); a bone moved since is re-evaluated
+            batch = self.evaluate(np.concatenate([np.arange(self.starts[b], self.starts[b + 1]) for b in tried]))
+            fresh = np.zeros(len(model.skeleton), bool)
+            fresh[tried] = True
             rotated = False
             for bone in bones:
-                if self.dirty[bone] and self.starts[bone + 1] > self.starts[bone]:
-                    rotated |= self.step_bone(bone)
+                if not (self.dirty[bone] and self.starts[bone + 1] > self.starts[bone]):
+                    continue
+                moved = self.step_bone(bone, batch if fresh[bone] else None)
+                if moved:
+                    fresh &= ~model.affected[bone]
+                rotated |= moved
             if not rotated:
                 break
 
