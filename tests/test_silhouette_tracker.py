@@ -106,3 +106,23 @@ def test_smoothing_keeps_artist_keys_bit_for_bit(gallop):
     assert np.abs(np.diff(smoothed[..., :3, 3], 2, axis=0)).mean() < 0.7 * rough
     rotations = smoothed[free, :, :3, :3] / np.linalg.norm(smoothed[free, :, :3, :3], axis=-2)[..., None, :]
     assert np.allclose(rotations @ np.swapaxes(rotations, -1, -2), np.eye(3), atol=1e-6)
+
+
+def test_both_trackers_through_track_run_and_a_wrong_mask_is_flagged(gallop):
+    from contour_mocap.core.track_run import TrackRun
+
+    model, bases, projections, masks = gallop
+    wrong = np.zeros_like(masks[0])
+    wrong[20:60, 200:300] = True            # a box away from the animal: no pose explains it
+    frame_masks = {0: masks[0], 1: masks[1], 2: masks[2], 3: wrong}
+    scores = {}
+    for solver in ("paper", "silhouette"):
+        run = TrackRun(model, 0, bases[0], [1, 2, 3], frame_masks.__getitem__, lambda f: projections[f], SUBJECT,
+                       solver=solver)
+        done = run.run()
+        assert [t.frame for t in done] == [1, 2, 3]
+        scores[solver] = [t.fit_score for t in done]
+        if solver == "silhouette":
+            assert 3 in run.flagged() and 1 not in run.flagged()
+            assert done[-1].doubtful
+    assert min(scores["silhouette"][:2]) > 0.8
