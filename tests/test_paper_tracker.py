@@ -68,7 +68,9 @@ def _scene(bpy, locked=LOCKED, frames=FRAMES, rest_locked=False):
     camera_to_world = np.eye(4)
     camera_to_world[:3, :3] = np.column_stack([[0, 1, 0], [0, 0, 1], [1, 0, 0]])
     camera_to_world[:3, 3] = [centre[0] + 3 * size, centre[1] + 0.1 * size, centre[2]]
-    P = FrameCamera(Intrinsics(SHAPE[1], SHAPE[0], 1350.0, SHAPE[1] / 2, SHAPE[0] / 2), camera_to_world).projection
+    camera = FrameCamera(Intrinsics(SHAPE[1], SHAPE[0], 1350.0, SHAPE[1] / 2, SHAPE[0] / 2), camera_to_world)
+    P = camera.projection
+    _CACHE["camera"] = camera
     truth, masks = [], []
     for frame in range(frames):
         basis = bases[frame % len(bases)].copy()
@@ -129,3 +131,49 @@ def test_locked_bone_stays_at_rest_rotation_and_run_is_deterministic(blender):
     again = track_sequence(model, truth[0], masks, [P] * 4, subject.matrix, TrackerSettings())
     for a, b in zip(first, again):
         assert np.array_equal(a.basis, b.basis) and a.fit_score == b.fit_score
+
+
+def test_rasterized_silhouette_matches_blenders_render(blender, tmp_path):
+    """Projection and rasterization against Blender: the Walk's first pose rendered by Workbench
+    through the same camera covers the same pixels as the core's silhouette."""
+    from contour_mocap.core.camera import blender_lens_and_shift
+
+    bpy = blender
+    _, _, _, _, masks = _scene(bpy, frames=1)
+    camera = _CACHE["camera"]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(data_path("quaternius_animated_animals", "Husky.glb")))
+    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    action = bpy.data.actions["Walk"]
+    armature.animation_data.action = action
+    armature.animation_data.action_slot = action.slots[0]
+    scene = bpy.context.scene
+    scene.frame_set(int(action.frame_range[0]))
+    from contour_mocap.operators import rig_bridge
+    skinned = set(rig_bridge.skinned_meshes(armature))
+    for obj in scene.objects:
+        obj.hide_render = obj.type == "MESH" and obj not in skinned
+    data = bpy.data.cameras.new("Camera")
+    data.sensor_width, data.sensor_fit = 36.0, "HORIZONTAL"
+    data.lens, data.shift_x, data.shift_y = blender_lens_and_shift(camera.intrinsics, sensor_width=36.0)
+    data.clip_end = 1000.0
+    view = bpy.data.objects.new("Camera", data)
+    scene.collection.objects.link(view)
+    import mathutils
+    view.matrix_world = mathutils.Matrix([list(row) for row in camera.camera_to_world])
+    scene.camera = view
+    render = scene.render
+    render.engine = "BLENDER_WORKBENCH"
+    render.resolution_x, render.resolution_y, render.resolution_percentage = SHAPE[1], SHAPE[0], 100
+    render.film_transparent = True
+    render.image_settings.file_format = "PNG"
+    render.image_settings.color_mode = "RGBA"
+    render.filepath = str(tmp_path / "husky.png")
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(str(tmp_path / "husky.png"))
+    alpha = np.array(image.pixels[:], dtype=float).reshape(SHAPE[0], SHAPE[1], 4)[::-1, :, 3]
+    rendered = alpha > 0.5
+    assert rendered.sum() > 20000
+    iou = silhouette_iou(rendered, masks[0])
+    print(f"\nsilhouette IoU against Blender's render: {iou:.4f}")
+    assert iou > 0.98
