@@ -52,7 +52,7 @@ class SilhouetteTrackerSettings:
     subject_weight: float = 1.5         # subject-to-model term against model-to-subject
     outline_step: int = 3               # every n-th subject outline pixel is sampled
     contour_stride: int = 3             # every n-th model outline point is fitted
-    refresh_every: int = 3              # steps between re-extractions of the model outline
+    refresh_every: int = 4              # steps between re-extractions of the model outline
     prior_deg: float = 20.0             # sigma of a bone's rotation away from the prediction
     prior_px: float = 6.0               # sigma of the root's motion away from the prediction
     velocity_share: float = 0.4         # share of the last frame's motion predicted again
@@ -273,10 +273,11 @@ class _FrameFit:
             trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes)
         return trial_basis, trial_world, delta
 
-    def solve(self, basis, world, iterations):
+    def solve(self, basis, world, iterations, final_outline=True):
         """Levenberg-Marquardt from (basis, world), the prior centred there. The outline is
         re-extracted every `refresh_every` steps (costs are compared on one point set). Returns
-        the final linearization (with a fresh outline) and the total increment."""
+        the final linearization (with a fresh outline unless `final_outline` is off) and the
+        total increment."""
         settings = self.settings
         inverse_var = 1.0 / self.prior_widths(world) ** 2
         total = np.zeros(self.freedoms.size)
@@ -311,7 +312,7 @@ class _FrameFit:
                     break
             else:
                 lam *= 10.0
-        if current.model_mask is None:
+        if final_outline and current.model_mask is None:
             current = self.linearize(current.basis, current.world)
         return current, total
 
@@ -337,7 +338,8 @@ def swapped_increment(model, world, freedoms, axes, pair):
 
 
 def legs_overlap(fit, world, pair):
-    """True when the two legs' projected bones come within `swap_overlap_px` of each other."""
+    """True when the two legs' projected bones come within `swap_overlap_px` of each other
+    (legs meeting at the hips count: re-fitting the other labelling there is cheap insurance)."""
     model = fit.model
     samples = np.linspace(0, 1, 6)
     chains = []
@@ -413,11 +415,11 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
             if not delta.any():
                 continue
             b, w, delta = fit.step_with_limits(best.basis, best.world, delta, best.basis)
-            other, other_total = fit.solve(b, w, settings.swap_iterations)
+            other, other_total = fit.solve(b, w, settings.swap_iterations, final_outline=False)
             base = max(best.cost, 1e-12)
             closeness = 1.0 - min(abs(other.cost - best.cost) / (settings.swap_margin * base), 1.0)
             if other.cost < best.cost * (1 - settings.swap_margin):
-                best = other
+                best = other if other.model_mask is not None else fit.linearize(other.basis, other.world)
                 motion = _swap_velocity(model, fit.freedoms, motion, pair) + other_total
                 swapped.append(pair)
             ambiguity = max(ambiguity, closeness)
