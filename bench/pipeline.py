@@ -73,6 +73,7 @@ def run(dataset_dir, reference, options):
     if count > initial + 1 and bpy.ops.contour_mocap.track_forward(frame_count=count - initial - 1, solver=solver) != {"FINISHED"}:
         raise InputError("Track Forward failed")
     tracking_seconds = time.perf_counter() - started
+    last_run = dict(scene.get("contour_mocap_last_run", {}))
     bpy.ops.wm.save_mainfile()
 
     capture = capture_module.gather(context)
@@ -112,6 +113,9 @@ def run(dataset_dir, reference, options):
         "skeleton_2d": skeleton_2d,
         "blend": str(work / "scene.blend"),
         "timings": {"segmentation_seconds": segmentation_seconds, "tracking_seconds": tracking_seconds,
-                    "fit_seconds": fit_seconds},
+                    "fit_seconds": fit_seconds,
+                    # Track Forward's own time and the part spent inside the tracker
+                    "track_operator_seconds": float(last_run.get("seconds", float("nan"))),
+                    "tracker_core_seconds": float(last_run.get("tracker_seconds", float("nan")))},
         "solver": solver,
     }

@@ -17,9 +17,12 @@ def add_arguments(parser):
 
 
 def _summary(context, operation):
-    from ..operators.tracking import flagged_frames
+    from ..operators.tracking import LAST_RUN, flagged_frames
 
-    return {"command": operation, "frame": context.scene.frame_current, "flagged": flagged_frames(context.scene)}
+    timing = dict(context.scene.get(LAST_RUN, {}))
+    return {"command": operation, "frame": context.scene.frame_current, "flagged": flagged_frames(context.scene),
+            "frames": timing.get("frames", 0), "seconds": timing.get("seconds"),
+            "tracker_seconds": timing.get("tracker_seconds")}
 
 
 def run(args):

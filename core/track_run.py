@@ -6,6 +6,7 @@ TrackRun: `step()` tracks one frame and returns it, so a caller can stop between
 are streamed, never all held at once.
 """
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +48,7 @@ class TrackRun:
     poor_fit: float = 0.6          # frames whose silhouette IoU is below this are flagged
     _state: object = field(default=None, repr=False)
     _done: list = field(default_factory=list, repr=False)
+    core_seconds: float = 0.0      # time spent inside the tracker itself (the rest is I/O and Blender)
 
     def __post_init__(self):
         self.frames = list(self.frames)
@@ -71,13 +73,16 @@ class TrackRun:
         if self.finished:
             raise InputError("the track run has no frames left")
         if self._state is None:
-            mask = self._mask(self.start_frame)
-            self._state = self._tracker.start_tracking(self.model, self.start_basis, mask,
-                                                       self.projection_of(self.start_frame), self.subject_frame,
+            mask, P = self._mask(self.start_frame), self.projection_of(self.start_frame)
+            starting = time.perf_counter()
+            self._state = self._tracker.start_tracking(self.model, self.start_basis, mask, P, self.subject_frame,
                                                        **self._options)
+            self.core_seconds += time.perf_counter() - starting
         frame = self.frames[len(self._done)]
-        result = self._tracker.track_frame(self.model, self._state, self._mask(frame), self.projection_of(frame),
-                                           self.subject_frame, **self._options)
+        mask, P = self._mask(frame), self.projection_of(frame)
+        tracking = time.perf_counter()
+        result = self._tracker.track_frame(self.model, self._state, mask, P, self.subject_frame, **self._options)
+        self.core_seconds += time.perf_counter() - tracking
         self._state = result.state
         tracked = TrackedFrame(frame, result.basis, float(result.fit_score), result.component_valid,
                                bool(getattr(result, "flagged", False)))

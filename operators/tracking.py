@@ -124,6 +124,7 @@ class CONTOUR_MOCAP_OT_fit_initial_pose(bpy.types.Operator):
 
 
 FLAG_MARKER = "Contour Mocap: check"
+LAST_RUN = "contour_mocap_last_run"
 
 
 def _mark_flagged(scene, tracked, flagged):
@@ -144,6 +145,7 @@ class _TrackingOperator:
     """Shared modal/background driver of one or more TrackRuns, keys written when it ends."""
 
     def _prepare(self, context):
+        self._started = time.perf_counter()
         capture = capture_module.gather(context)
         runs = self._make_runs(context, capture)
         if not any(len(run) for run in runs):
@@ -175,6 +177,9 @@ class _TrackingOperator:
             order = np.argsort(frames)
             tracked_keys.write_tracked(capture.armature, skeleton, np.asarray(frames)[order], basis[order],
                                        np.array([t.fit_score for t in done])[order], moving)
+            # how the run's time splits between the tracker itself and everything around it
+            context.scene[LAST_RUN] = {"frames": len(done), "seconds": time.perf_counter() - self._started,
+                                       "tracker_seconds": sum(run.core_seconds for run in runs)}
         context.scene.frame_set(self._start_frame)
         flagged = sorted(f for run in runs for f in run.flagged())
         message = f"Tracked {len(done)} of {self._total} frames"
