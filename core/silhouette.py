@@ -137,7 +137,7 @@ def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, s
         empty = np.zeros(0, np.int64)
         return ModelContour(empty, np.zeros(0), np.zeros((0, 2)), mask, box)
     owner = _edge_owner_image(pixels, depth, edges, candidates, box, edge_sample)
-    chosen, distance, t = _snap(outline, owner, pixels, edges, box, snap_radius)
+    chosen, t = _snap(outline, owner, pixels, edges, box, snap_radius)
     keep = chosen >= 0
     chosen, t = chosen[keep], t[keep]
     a, b = pixels[edges[chosen, 0]], pixels[edges[chosen, 1]]
@@ -190,4 +190,4 @@ def _snap(outline, owner, pixels, edges, box, radius):
     best = np.argmin(distance, axis=1)
     rows = np.arange(len(outline))
     found = np.isfinite(distance[rows, best])
-    return np.where(found, edge[rows, best], -1), distance[rows, best], t[rows, best]
+    return np.where(found, edge[rows, best], -1), t[rows, best]

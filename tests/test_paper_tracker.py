@@ -5,7 +5,6 @@ from the true pose on the first frame, the tracker follows the rest; the figures
 held by generous floors (docs/tracker.md has the measured values)."""
 
 import numpy as np
-import pytest
 
 from conftest import data_path
 from contour_mocap.core.camera import FrameCamera, Intrinsics
