@@ -429,20 +429,3 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     counts = dict(fit.counts)
     return SilhouetteResult(best.basis.copy(), errors, iou, valid, counts, confidence,
                             confidence < settings.min_confidence, tuple(swapped), motion)
-
-
-def track_sequence(model, basis, masks, projections, subject_frames, settings=SilhouetteTrackerSettings(),
-                   progress=None):
-    """Track from the reference pose on the first frame through the rest (the first result is
-    the reference pose itself)."""
-    masks = list(masks)
-    frames = [subject_frames] * len(masks) if np.ndim(_matrix(subject_frames)) == 2 else list(subject_frames)
-    state = start_tracking(model, basis, masks[0], projections[0], frames[0], settings)
-    results = []
-    for index in range(1, len(masks)):
-        result = track_frame(model, state, masks[index], projections[index], frames[index], settings)
-        state = result.state
-        results.append(result)
-        if progress:
-            progress(index, len(masks) - 1)
-    return results

@@ -45,7 +45,7 @@ def test_gallop_paper_tracker_drifts_silhouette_tracker_holds(gallop):
     _, paper = track(paper_tracker, model, bases[0], masks, projections)
     results, ours = track(silhouette_tracker, model, bases[0], masks, projections)
     print("paper IoU", np.round(paper, 3), "silhouette IoU", np.round(ours, 3))
-    # measured: paper 0.86 0.66 0.55 0.52 0.50; silhouette 0.90 0.85 0.81 0.85 0.89
+    # measured: paper 0.86 0.66 0.55 0.52 0.50; silhouette 0.92 0.85 0.80 0.86 0.89
     assert paper[-1] < 0.6
     assert ours.min() > 0.72 and ours.mean() > paper.mean() + 0.12
     assert all(0.0 <= r.confidence <= 1.0 for r in results)
@@ -64,7 +64,7 @@ def test_swapped_leg_start(gallop):
     _, paper = track(paper_tracker, model, basis, masks[:4], projections[:4])
     _, ours = track(silhouette_tracker, model, basis, masks[:4], projections[:4])
     print("swapped start: paper IoU", np.round(paper, 3), "silhouette IoU", np.round(ours, 3))
-    # measured: paper 0.82 0.70 0.59; silhouette 0.91 0.83 0.77
+    # measured: paper 0.82 0.70 0.59; silhouette 0.90 0.85 0.77
     assert ours.min() > 0.7
     assert ours.mean() > paper.mean() + 0.05
 
@@ -126,3 +126,39 @@ def test_both_trackers_through_track_run_and_a_wrong_mask_is_flagged(gallop):
             assert 3 in run.flagged() and 1 not in run.flagged()
             assert done[-1].doubtful
     assert min(scores["silhouette"][:2]) > 0.8
+
+
+def test_jacobian_matches_finite_differences(gallop):
+    from contour_mocap.core.joint_increment import apply_increment, point_jacobian
+    from contour_mocap.core.silhouette import project
+
+    model, bases, projections, masks = gallop
+    settings = silhouette_tracker.SilhouetteTrackerSettings(root_yaw=True, leg_abduction=True)
+    fit = silhouette_tracker._FrameFit(model, masks[1], projections[1], SUBJECT, settings)
+    world = fit.world_of(bases[1])
+    vertices = np.arange(0, len(model.rest_vertices), 11)
+    joints, coefficients = model.skin.joints[vertices], model.weights[vertices]
+
+    def skinned(w):
+        skin = (w @ model.inverse_rest)[joints]
+        return (np.einsum("nmij,nj->nmi", skin[..., :3, :3], model.rest_vertices[vertices]) + skin[..., :3, 3]) \
+            * coefficients[..., None]
+
+    jacobian = point_jacobian(model, world, fit.freedoms, fit.axes, skinned(world), joints, coefficients, fit.P)
+    here = project(fit.P, skinned(world).sum(axis=1))[0]
+    for column in range(fit.freedoms.size):
+        delta = np.zeros(fit.freedoms.size)
+        delta[column] = 1e-6
+        _, moved = apply_increment(model, bases[1], world, fit.freedoms, delta, fit.axes)
+        numeric = (project(fit.P, skinned(moved).sum(axis=1))[0] - here) / 1e-6
+        assert np.abs(numeric - jacobian[:, :, column]).max() <= 1e-3 * max(1.0, np.abs(numeric).max())
+
+
+def test_optional_freedoms_and_untracked_tail(gallop):
+    model, bases, projections, masks = gallop
+    tail = model.components == 6
+    settings = silhouette_tracker.SilhouetteTrackerSettings(root_yaw=True, leg_abduction=True, track_tail=False)
+    results, ious = track(silhouette_tracker, model, bases[0], masks[:3], projections[:3], settings)
+    assert ious.min() > 0.8
+    for result in results:
+        assert np.array_equal(result.basis[tail], bases[0][tail])
