@@ -155,7 +155,9 @@ def run(frames=10000, track_frames=150, size=SIZE, folder=None, log=print):
             shape = (height, width)
             names = source.names
             track = {}
-            for label, start in (("start", 0), ("end", max(len(names) - track_frames - 1, 0))):
+            cycle = 3 * min(frames, 400)   # the walk, bob and scale are all back where frame 0 had them
+            end_start = (max(len(names) - track_frames - 1, 0) // cycle) * cycle
+            for label, start in (("start", 0), ("end", end_start)):
                 rest = np.tile(np.eye(4), (len(model.skeleton.names), 1, 1))
                 tracker = TrackRun(model, start, rest, range(start + 1, min(start + 1 + track_frames, len(names))),
                                    lambda f: cache.read(names[f], shape), lambda f: P, SUBJECT_FRAME)
@@ -164,7 +166,7 @@ def run(frames=10000, track_frames=150, size=SIZE, folder=None, log=print):
                     began = time.perf_counter()
                     tracker.step()
                     seconds.append(time.perf_counter() - began)
-                track[label] = {"frames": len(seconds), "ms_per_frame": round(1000 * float(np.mean(seconds)), 1),
+                track[label] = {"from_frame": start, "frames": len(seconds), "ms_per_frame": round(1000 * float(np.mean(seconds)), 1),
                                 "mean_iou": round(float(np.mean([t.fit_score for t in tracker.done])), 3),
                                 "rss_mb": round(rss_mb())}
                 log(f"track {label}: {json.dumps(track[label])}")
