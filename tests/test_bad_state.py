@@ -301,3 +301,26 @@ def test_a_rig_without_legs(project):
             bone.contour_mocap.component = "NONE"
     refuses(bpy.ops.contour_mocap.fit_initial_pose, "foreleg", "four legs")
     refuses(bpy.ops.contour_mocap.track_forward, "hind leg", frame_count=1)
+
+
+def _extension_operators(bpy):
+    return sorted(name[len("CONTOUR_MOCAP_OT_"):] for name in dir(bpy.types) if name.startswith("CONTOUR_MOCAP_OT_"))
+
+
+def test_every_operator_in_an_empty_scene_works_or_refuses_cleanly(blender):
+    """Operators added later are covered too: each either finishes (those that need nothing,
+    like Add Default Dog) or refuses with a message and changes nothing."""
+    names = _extension_operators(blender)
+    assert set(CLIP_OPERATORS) <= set(names) and "add_default_dog" in names
+    for name in names:
+        blender.ops.wm.read_factory_settings(use_empty=True)
+        operator = getattr(blender.ops.contour_mocap, name)
+        before = snapshot()
+        try:
+            result = operator()
+        except RuntimeError as refused:
+            message = str(refused).split(".poll()")[-1].replace("Error:", "").strip()
+            assert len(message) > 10, f"{name} refused without saying why: {refused}"
+            assert not diff(before, snapshot()), f"{name} changed the scene while refusing"
+            continue
+        assert result == {"FINISHED"} or not diff(before, snapshot()), f"{name} returned {result} and changed the scene"
