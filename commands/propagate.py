@@ -12,7 +12,8 @@ def add_arguments(parser):
     add_blend_arguments(parser)
     parser.add_argument("--frame", type=int, help="the corrected frame (default: the file's current frame)")
     parser.add_argument("--frames", type=int, default=0, help="at most this many frames each way (0: up to the neighbouring corrections)")
-    parser.add_argument("--solver", choices=sorted(SOLVERS), default="paper", help="the tracker")
+    parser.add_argument("--solver", choices=list(SOLVERS), default=next(iter(SOLVERS)),
+                        help="the tracker (default: %(default)s)")
 
 
 def run(args):

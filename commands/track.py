@@ -13,7 +13,8 @@ def add_arguments(parser):
     add_blend_arguments(parser)
     parser.add_argument("--start", type=int, help="the frame whose pose tracking starts from (default: current)")
     parser.add_argument("--end", type=int, help="the last frame to track (default: the clip's end)")
-    parser.add_argument("--solver", choices=sorted(SOLVERS), default="paper", help="the tracker")
+    parser.add_argument("--solver", choices=list(SOLVERS), default=next(iter(SOLVERS)),
+                        help="the tracker (default: %(default)s)")
 
 
 def _summary(context, operation):

@@ -17,7 +17,9 @@ from .errors import InputError
 # Trackers with the same two entry points: start_tracking(model, basis, mask, P, subject_frame,
 # settings) -> state and track_frame(model, state, mask, P, subject_frame, settings) -> a result
 # with basis, fit_score, component_valid and state.
-SOLVERS = {"paper": paper_tracker, "silhouette": silhouette_tracker}
+# The first is the default: the benchmark (docs/benchmarks.md) has the silhouette tracker ahead
+# of the paper's on every dataset, in accuracy and speed.
+SOLVERS = {"silhouette": silhouette_tracker, "paper": paper_tracker}
 
 
 @dataclass
@@ -43,7 +45,7 @@ class TrackRun:
     mask_of: object
     projection_of: object
     subject_frame: np.ndarray
-    solver: str = "paper"
+    solver: str = "silhouette"
     settings: object = None        # the solver's settings; None takes its defaults
     poor_fit: float = 0.6          # frames whose silhouette IoU is below this are flagged
     _state: object = field(default=None, repr=False)

@@ -66,6 +66,16 @@ def keyed_frames(armature):
             for f in _curve_keys(curve)[:, 0]}
 
 
+def fit_scores(armature, frames):
+    """The keyed fit score of each frame (NaN where none)."""
+    channelbag = _channelbag(armature)
+    curve = channelbag.fcurves.find(f'["{FIT_SCORE}"]') if channelbag is not None else None
+    if curve is None:
+        return [float("nan")] * len(frames)
+    keys = dict(map(tuple, _curve_keys(curve)))
+    return [keys.get(float(f), float("nan")) for f in frames]
+
+
 def pose_channels(armature, skeleton, basis):
     """Per bone: (data_path, values (F, n)) for rotation, plus location for bones that translate,
     from basis (F, J, 4, 4), in each pose bone's rotation mode, continuous over time."""

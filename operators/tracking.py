@@ -312,12 +312,57 @@ class CONTOUR_MOCAP_OT_propagate_correction(_TrackingOperator, bpy.types.Operato
                 for frames in (forward, backward) if frames]
 
 
+class CONTOUR_MOCAP_OT_smooth_keys(bpy.types.Operator):
+    bl_idname = "contour_mocap.smooth_keys"
+    bl_label = "Smooth Tracked Keys"
+    bl_description = ("Smooth the tracked keys over time with a zero-lag Gaussian; keys the artist set "
+                      "stay exactly as they are and the curve passes through them")
+    bl_options = {"REGISTER", "UNDO"}
+
+    sigma: FloatProperty(name="Smoothing", default=1.5, min=0.1, soft_max=6.0,
+                         description="Width of the Gaussian, in frames")
+
+    @classmethod
+    def poll(cls, context):
+        return _poll_inputs(cls, context)
+
+    def execute(self, context):
+        from ..core.key_smoothing import smooth_poses
+
+        try:
+            armature = capture_module.reference_armature(context)
+            skeleton = rig_bridge.reference_from_armature(armature).skeleton
+        except ContourMocapError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        keyed = sorted(tracked_keys.keyed_frames(armature))
+        artist = tracked_keys.artist_frames(armature)
+        tracked = [f for f in keyed if f not in artist]
+        if len(tracked) < 3:
+            self.report({"ERROR"}, "There are fewer than three tracked frames to smooth: run Track Forward first")
+            return {"CANCELLED"}
+        frames = list(range(keyed[0], keyed[-1] + 1))
+        current = context.scene.frame_current
+        basis = np.stack([current_basis(context, armature, skeleton, f) for f in frames])
+        context.scene.frame_set(current)
+        fixed = np.array([f not in tracked for f in frames])
+        smoothed = smooth_poses(basis, fixed, self.sigma)
+        rows = [k for k, f in enumerate(frames) if f in tracked]
+        moving = np.abs(smoothed[rows] - basis[rows]).max(axis=(0, 2, 3)) > 1e-12
+        scores = np.array(tracked_keys.fit_scores(armature, [frames[k] for k in rows]))
+        tracked_keys.write_tracked(armature, skeleton, [frames[k] for k in rows], smoothed[rows], scores, moving)
+        self.report({"INFO"}, f"Smoothed {len(rows)} tracked frames; {len(artist)} artist frames kept")
+        return {"FINISHED"}
+
+
 def menu_dopesheet_key(self, context):
     self.layout.separator()
     self.layout.operator(CONTOUR_MOCAP_OT_propagate_correction.bl_idname)
+    self.layout.operator(CONTOUR_MOCAP_OT_smooth_keys.bl_idname)
 
 
-classes = (CONTOUR_MOCAP_OT_fit_initial_pose, CONTOUR_MOCAP_OT_track_forward, CONTOUR_MOCAP_OT_propagate_correction)
+classes = (CONTOUR_MOCAP_OT_fit_initial_pose, CONTOUR_MOCAP_OT_track_forward, CONTOUR_MOCAP_OT_propagate_correction,
+           CONTOUR_MOCAP_OT_smooth_keys)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 

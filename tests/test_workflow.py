@@ -153,7 +153,21 @@ def test_correction_survives_track_and_propagate(blender, scene_file, tmp_path):
     assert any(moved), "propagation should pull at least one neighbour toward the correction"
 
 
+_OPERATOR_RUN = """
+import sys, bpy, contour_mocap
+contour_mocap.register()
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+bpy.context.scene.frame_set(1)
+assert bpy.ops.contour_mocap.track_forward(frame_count=5, solver="silhouette") == {"FINISHED"}
+bpy.ops.wm.save_mainfile()
+"""
+
+
 def test_headless_command_gives_the_operators_keys(blender, scene_file, tmp_path):
+    """The command and the button (the operator, called as the sidebar calls it) write the same
+    keys. Both run in fresh processes, so nothing earlier tests left in this one can differ."""
+    import sys
+
     bpy = blender
     _, blend = scene_file
     headless = _open(bpy, blend, tmp_path / "a")
@@ -162,15 +176,18 @@ def test_headless_command_gives_the_operators_keys(blender, scene_file, tmp_path
     finished = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert finished.returncode == 0, finished.stderr[-2000:]
     assert '"flagged"' in finished.stdout.strip().splitlines()[-1]
-    bpy.ops.wm.open_mainfile(filepath=str(headless))
-    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
-    from_command = _pose_keys(armature)
+    by_button = _open(bpy, blend, tmp_path / "b")
+    finished = subprocess.run([sys.executable, "-c", _OPERATOR_RUN, str(by_button)], capture_output=True, text=True,
+                              timeout=600)
+    assert finished.returncode == 0, finished.stderr[-2000:]
 
-    _open(bpy, blend, tmp_path / "b")
-    bpy.context.scene.frame_set(1)
-    assert bpy.ops.contour_mocap.track_forward(frame_count=5, solver="silhouette") == {"FINISHED"}
-    from_operator = _pose_keys(next(o for o in bpy.context.scene.objects if o.type == "ARMATURE"))
+    keys = []
+    for path in (headless, by_button):
+        bpy.ops.wm.open_mainfile(filepath=str(path))
+        keys.append(_pose_keys(next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")))
+    from_command, from_operator = keys
     assert from_command.keys() == from_operator.keys() and from_command
+    assert _keyed_frames(from_command) == [2, 3, 4, 5, 6]
     for channel in from_command:
         assert np.array_equal(from_command[channel], from_operator[channel]), channel
 
@@ -203,3 +220,26 @@ def test_stopping_halfway_keeps_only_finished_frames(blender, scene_file, tmp_pa
     assert operator._finish(bpy.context, stopped=True) == {"FINISHED"}
     assert _keyed_frames(_pose_keys(armature)) == [2, 3, 4]
     assert "stopped" in operator.messages[-1][1]
+
+
+def test_smoothing_keeps_artist_keys_bit_for_bit(blender, scene_file, tmp_path):
+    bpy = blender
+    _, blend = scene_file
+    _open(bpy, blend, tmp_path)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False)
+    bpy.ops.contour_mocap.track_forward(frame_count=10)
+    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    scene.frame_set(6)
+    armature.pose.bones["rfemur"].rotation_euler[2] -= 0.3
+    armature.pose.bones["rfemur"].keyframe_insert("rotation_euler", frame=6)
+    before = {k: v.copy() for k, v in _pose_keys(armature).items()}
+    assert bpy.ops.contour_mocap.smooth_keys(sigma=2.0) == {"FINISHED"}
+    after = _pose_keys(armature)
+    changed = False
+    for channel, points in before.items():
+        for frame in (1, 6):   # the fit's keys and the correction are the artist's
+            assert np.array_equal(after[channel][after[channel][:, 0] == frame], points[points[:, 0] == frame]), channel
+        changed |= not np.array_equal(after[channel], points)
+    assert changed, "smoothing should move some tracked key"
