@@ -22,6 +22,17 @@ def _active_asf_armature(context):
     return obj if obj is not None and obj.type == "ARMATURE" and asf_armature.ASF_PROPERTY in obj.data else None
 
 
+class _OnAsfArmature:
+    """For operators that work on an armature imported from an ASF skeleton."""
+
+    @classmethod
+    def poll(cls, context):
+        if _active_asf_armature(context) is None:
+            cls.poll_message_set("Select an armature imported from an ASF skeleton")
+            return False
+        return True
+
+
 class CONTOUR_MOCAP_OT_import_asf(bpy.types.Operator, ImportHelper):
     """Import an Acclaim skeleton (ASF) as an armature"""
     bl_idname = "contour_mocap.import_asf"
@@ -54,7 +65,7 @@ class CONTOUR_MOCAP_OT_import_asf(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
-class CONTOUR_MOCAP_OT_import_amc(bpy.types.Operator, ImportHelper):
+class CONTOUR_MOCAP_OT_import_amc(_OnAsfArmature, bpy.types.Operator, ImportHelper):
     """Import an Acclaim motion (AMC) onto the active armature imported from its ASF"""
     bl_idname = "contour_mocap.import_amc"
     bl_label = "Import Acclaim Motion (.amc)"
@@ -65,12 +76,6 @@ class CONTOUR_MOCAP_OT_import_amc(bpy.types.Operator, ImportHelper):
     start_frame: IntProperty(name="Start Frame", default=-1, description="Frame of the first AMC frame; -1 uses the scene start")
     set_scene_range: BoolProperty(name="Set Scene Range", default=True, description="Fit the scene's frame range to the motion")
 
-    @classmethod
-    def poll(cls, context):
-        if _active_asf_armature(context) is None:
-            cls.poll_message_set("Select an armature imported from an ASF skeleton")
-            return False
-        return True
 
     def execute(self, context):
         armature = _active_asf_armature(context)
@@ -91,7 +96,7 @@ class CONTOUR_MOCAP_OT_import_amc(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
-class CONTOUR_MOCAP_OT_export_asf(bpy.types.Operator, ExportHelper):
+class CONTOUR_MOCAP_OT_export_asf(_OnAsfArmature, bpy.types.Operator, ExportHelper):
     """Export the active armature as an Acclaim skeleton (ASF)"""
     bl_idname = "contour_mocap.export_asf"
     bl_label = "Export Acclaim Skeleton (.asf)"
@@ -99,12 +104,6 @@ class CONTOUR_MOCAP_OT_export_asf(bpy.types.Operator, ExportHelper):
     filename_ext = ".asf"
     filter_glob: StringProperty(default="*.asf", options={"HIDDEN"})
 
-    @classmethod
-    def poll(cls, context):
-        if _active_asf_armature(context) is None:
-            cls.poll_message_set("Select an armature imported from an ASF skeleton")
-            return False
-        return True
 
     def execute(self, context):
         try:
@@ -116,7 +115,7 @@ class CONTOUR_MOCAP_OT_export_asf(bpy.types.Operator, ExportHelper):
         return {"FINISHED"}
 
 
-class CONTOUR_MOCAP_OT_export_amc(bpy.types.Operator, ExportHelper):
+class CONTOUR_MOCAP_OT_export_amc(_OnAsfArmature, bpy.types.Operator, ExportHelper):
     """Export the active armature's animation as an Acclaim motion (AMC) against its ASF"""
     bl_idname = "contour_mocap.export_amc"
     bl_label = "Export Acclaim Motion (.amc)"
@@ -125,12 +124,6 @@ class CONTOUR_MOCAP_OT_export_amc(bpy.types.Operator, ExportHelper):
     filter_glob: StringProperty(default="*.amc", options={"HIDDEN"})
     use_scene_range: BoolProperty(name="Scene Range", default=True, description="Export the scene's frame range (otherwise the action's)")
 
-    @classmethod
-    def poll(cls, context):
-        if _active_asf_armature(context) is None:
-            cls.poll_message_set("Select an armature imported from an ASF skeleton")
-            return False
-        return True
 
     def execute(self, context):
         armature = _active_asf_armature(context)

@@ -144,6 +144,10 @@ def flagged_frames(scene):
 class _TrackingOperator:
     """Shared modal/background driver of one or more TrackRuns, keys written when it ends."""
 
+    @classmethod
+    def poll(cls, context):
+        return _poll_inputs(cls, context)
+
     def _prepare(self, context):
         self._started = time.perf_counter()
         capture = capture_module.gather(context)
@@ -264,10 +268,6 @@ class CONTOUR_MOCAP_OT_track_forward(_TrackingOperator, bpy.types.Operator):
                              description="How many frames to track (0: to the end of the clip)")
     solver: _solver_property()
 
-    @classmethod
-    def poll(cls, context):
-        return _poll_inputs(cls, context)
-
     def _make_runs(self, context, capture):
         start = context.scene.frame_current
         first, last = _clip_frames(capture.clip)
@@ -293,10 +293,6 @@ class CONTOUR_MOCAP_OT_propagate_correction(_TrackingOperator, bpy.types.Operato
     frame_count: IntProperty(name="Frames", default=0, min=0,
                              description="At most this many frames each way (0: up to the neighbouring corrections)")
     solver: _solver_property()
-
-    @classmethod
-    def poll(cls, context):
-        return _poll_inputs(cls, context)
 
     def _make_runs(self, context, capture):
         frame = context.scene.frame_current

@@ -10,7 +10,6 @@ import numpy as np
 from mathutils import Matrix, Quaternion
 
 from contour_mocap.core.errors import InputError
-from contour_mocap.core.obj_mesh import read_obj
 
 from . import dog_motion, synthetic_scene
 from .joint_targets import badja_correspondences
@@ -23,25 +22,11 @@ PIVOT_BONE = "lowerback"   # its head is the ASF root: the body pitches about it
 
 
 def add_default_dog(context):
-    """The default dog's armature and skinned mesh: (armature, mesh)."""
-    if hasattr(bpy.types, "CONTOUR_MOCAP_OT_add_default_dog"):
-        bpy.ops.contour_mocap.add_default_dog()
-        armature = next(o for o in context.scene.objects if o.type == "ARMATURE")
-        mesh = next(o for o in context.scene.objects if o.type == "MESH" and o.parent is armature)
-        return armature, mesh
-    from contour_mocap.operators.rig_bridge import create_skinned_mesh
-
-    if bpy.ops.contour_mocap.import_asf(filepath=str(ASSETS / "default_dog.asf")) != {"FINISHED"}:
-        raise InputError(f"could not import {ASSETS / 'default_dog.asf'}")
+    """The default dog's armature and skinned mesh, through Add Default Dog: (armature, mesh)."""
+    if bpy.ops.contour_mocap.add_default_dog() != {"FINISHED"}:
+        raise InputError("Add Default Dog did not finish")
     armature = context.view_layer.objects.active
-    obj = read_obj(ASSETS / "default_dog.obj")
-    mesh = create_skinned_mesh(context, "default_dog", obj.vertices, obj.triangles, armature)
-    armature.select_set(True)
-    mesh.select_set(True)
-    context.view_layer.objects.active = mesh
-    if bpy.ops.contour_mocap.import_wgt(filepath=str(ASSETS / "default_dog.wgt")) != {"FINISHED"}:
-        raise InputError(f"could not import {ASSETS / 'default_dog.wgt'}")
-    return armature, mesh
+    return armature, armature.contour_mocap_rig.mesh
 
 
 def in_plane_axes(armature, names):
