@@ -243,3 +243,63 @@ def test_smoothing_keeps_artist_keys_bit_for_bit(blender, scene_file, tmp_path):
             assert np.array_equal(after[channel][after[channel][:, 0] == frame], points[points[:, 0] == frame]), channel
         changed |= not np.array_equal(after[channel], points)
     assert changed, "smoothing should move some tracked key"
+
+
+def test_tracked_action_exports_to_bvh_and_reads_back(blender, scene_file, tmp_path):
+    """Blender's own BVH exporter takes the tracked action unchanged; reimported, the joints move
+    the same way (BVH is offsets + rotations, so positions are compared up to the root's place)."""
+    bpy = blender
+    _, blend = scene_file
+    _open(bpy, blend, tmp_path)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False)
+    bpy.ops.contour_mocap.track_forward(frame_count=6)
+    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    for obj in bpy.context.selected_objects:
+        obj.select_set(False)
+    armature.select_set(True)
+    bpy.context.view_layer.objects.active = armature
+    out = tmp_path / "tracked.bvh"
+    scene.frame_start, scene.frame_end = 1, 7
+    assert bpy.ops.export_anim.bvh(filepath=str(out), frame_start=1, frame_end=7) == {"FINISHED"}
+    assert bpy.ops.import_anim.bvh(filepath=str(out), frame_start=1, use_fps_scale=False) == {"FINISHED"}
+    imported = bpy.context.active_object
+    assert imported is not armature and imported.type == "ARMATURE"
+
+    def joints(obj, frame):
+        scene.frame_set(frame)
+        names = [b.name for b in armature.pose.bones if b.name in obj.pose.bones]
+        heads = np.array([obj.matrix_world @ obj.pose.bones[n].head for n in names])
+        return heads - heads[0]
+
+    size = np.ptp(joints(armature, 1), axis=0).max()
+    for frame in (2, 4, 7):
+        motion_original = joints(armature, frame) - joints(armature, 1)
+        motion_imported = joints(imported, frame) - joints(imported, 1)
+        assert np.abs(motion_original).max() > 1e-3 * size
+        assert np.abs(motion_original - motion_imported).max() < 0.02 * size, frame
+
+
+def test_undo_restores_the_action_before_tracking(blender, scene_file, tmp_path):
+    bpy = blender
+    _, blend = scene_file
+    _open(bpy, blend, tmp_path)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False)
+    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    before = {k: v.copy() for k, v in _pose_keys(armature).items()}
+    window = bpy.context.window_manager.windows[0]
+    with bpy.context.temp_override(window=window, area=window.screen.areas[0]):  # undo needs a window
+        bpy.ops.ed.undo_push(message="before tracking")
+        assert bpy.ops.contour_mocap.track_forward(frame_count=4) == {"FINISHED"}
+        assert _keyed_frames(_pose_keys(armature)) == [1, 2, 3, 4, 5]
+        # the push the UI makes after an operator with bl_options UNDO finishes (scripts do not)
+        bpy.ops.ed.undo_push(message="Track Forward")
+        bpy.ops.ed.undo()
+    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    after = _pose_keys(armature)
+    assert after.keys() == before.keys()
+    for channel in before:
+        assert np.array_equal(after[channel], before[channel]), channel
