@@ -19,14 +19,10 @@ from mathutils import Matrix
 
 from contour_mocap.core.camera import blender_lens_and_shift
 from contour_mocap.core.errors import InputError
+from contour_mocap.commands.blend_session import run_operator
 from contour_mocap.core.similarity import similarity_fit
 
 from .datasets.contract import Dataset
-
-
-def _ok(result, what):
-    if result != {"FINISHED"}:
-        raise InputError(f"{what} did not finish")
 
 
 def _load_clip(scene, dataset):
@@ -61,8 +57,11 @@ def _known_camera(scene, dataset):
 
 def _solved_camera(context, dataset):
     """Solve, then the similarity taking the dataset's world into the solve's world."""
-    _ok(bpy.ops.contour_mocap.solve_camera(), "Solve Camera")
     scene = context.scene
+    settings = scene.contour_mocap_camera
+    settings.auto_keyframes = False   # two frames a third of the clip apart have parallax on an arc
+    settings.keyframe_a, settings.keyframe_b = 1, max(2, len(dataset) // 3)
+    run_operator(bpy.ops.contour_mocap.solve_camera)
     truth = np.array([np.asarray(c.camera_to_world)[:3, 3] for c in dataset.cameras()])
     reconstruction = scene.active_clip.tracking.reconstruction
     solved = {c.frame: np.array(c.matrix)[:3, 3] for c in reconstruction.cameras}
@@ -110,14 +109,14 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", s
     scene = context.scene
     clip = _load_clip(scene, dataset)
     world_to_scene = _known_camera(scene, dataset) if camera == "known" else _solved_camera(context, dataset)
-    _ok(bpy.ops.contour_mocap.setup_scene(follow_solve=(camera == "solve")), "Set Up Capture Scene")
+    run_operator(bpy.ops.contour_mocap.setup_scene, follow_solve=(camera == "solve"))
     plane = scene.contour_mocap_camera.subject_plane
     subject = world_to_scene @ np.asarray(dataset.subject_frame().matrix)
     subject[:3, :3] /= np.linalg.norm(subject[:3, :3], axis=0)
     plane.matrix_world = Matrix(subject.tolist())
 
     if reference == "default_dog":
-        _ok(bpy.ops.contour_mocap.add_default_dog(), "Add Default Dog")
+        run_operator(bpy.ops.contour_mocap.add_default_dog)
     else:
         bpy.ops.import_scene.gltf(filepath=str(reference))
         armature = next(o for o in scene.objects if o.type == "ARMATURE")
@@ -125,7 +124,7 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", s
         for pose_bone in armature.pose.bones:
             pose_bone.matrix_basis.identity()
         context.view_layer.objects.active = armature
-        _ok(bpy.ops.contour_mocap.make_reference_model(), "Make Reference Model")
+        run_operator(bpy.ops.contour_mocap.make_reference_model)
     armature = context.active_object
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
 
@@ -135,7 +134,7 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", s
     settings.mask = mask_datablock(dataset.read_mask(first), dataset.size)
     settings.frame_start = first + 1
     started = time.perf_counter()
-    _ok(bpy.ops.contour_mocap.segment(), "Segment Subject")
+    run_operator(bpy.ops.contour_mocap.segment)
     seconds = time.perf_counter() - started
     scene.frame_set(dataset.initial_frame + 1)
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))

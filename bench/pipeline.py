@@ -14,7 +14,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from contour_mocap.core.errors import InputError
+from contour_mocap.commands.blend_session import run_operator
 from contour_mocap.core.fit import joints_of, silhouette_of
 from contour_mocap.core.metrics import in_plane_angles
 from contour_mocap.core.skeleton import forward_kinematics
@@ -65,13 +65,12 @@ def run(dataset_dir, reference, options):
     pin_tracks(clip, initial + 1, targets, all_pixels[initial][order], all_visible[initial][order])
     context.view_layer.objects.active = armature
     started = time.perf_counter()
-    if bpy.ops.contour_mocap.fit_initial_pose() != {"FINISHED"}:
-        raise InputError("Fit Initial Pose failed on the initial frame")
+    run_operator(bpy.ops.contour_mocap.fit_initial_pose)
     fit_seconds = time.perf_counter() - started
     started = time.perf_counter()
     scene.frame_set(initial + 1)
-    if count > initial + 1 and bpy.ops.contour_mocap.track_forward(frame_count=count - initial - 1, solver=solver) != {"FINISHED"}:
-        raise InputError("Track Forward failed")
+    if count > initial + 1:
+        run_operator(bpy.ops.contour_mocap.track_forward, frame_count=count - initial - 1, solver=solver)
     tracking_seconds = time.perf_counter() - started
     last_run = dict(scene.get("contour_mocap_last_run", {}))
     bpy.ops.wm.save_mainfile()
