@@ -1,13 +1,14 @@
 """`make demo`: the main job on the project's own sample, start to finish.
 
 Renders the default dog walking and then sitting, filmed by a moving camera over a textured
-ground; then, as an artist would in Blender: solve the camera, segment the dog from a first-frame
-mask, fit the initial pose, track forward to the end. Writes demo_out/demo.blend (footage, solved
+ground; then, as an artist would in Blender: take the camera (keyed from the one the footage was
+filmed with, as imported tracks or a fixed camera give it; `--camera solve` runs Blender's solver
+instead), segment the dog from a first-frame mask, fit the initial pose, track forward to the end. Writes demo_out/demo.blend (footage, solved
 camera, keyed rig), demo_out/overlay.mp4 (model contour and skeleton over the footage, the
 segmented subject's contour in another colour), demo_out/contact_sheet.png, and a metrics table
 against the known motion (demo_out/metrics.json and printed).
 
-    .venv/bin/python tools/demo.py [--frames N] [--size WxH] [--out DIR] [--camera solve|known]
+    .venv/bin/python tools/demo.py [--frames N] [--size WxH] [--out DIR] [--camera known|solve]
 """
 
 import argparse
@@ -94,8 +95,9 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=None, help="footage length (default: the full walk and sit)")
     parser.add_argument("--size", default="854x480", help="footage size WxH")
     parser.add_argument("--out", type=Path, default=REPO / "demo_out")
-    parser.add_argument("--camera", choices=("solve", "known"), default="solve",
-                        help="solve the camera with Blender's tracker (default), or use the known one")
+    parser.add_argument("--camera", choices=("known", "solve"), default="known",
+                        help="the camera the footage was filmed with, keyed as an imported camera (default), or "
+                             "solved with Blender's tracker (does not yet converge on this footage: docs/camera.md)")
     parser.add_argument("--solver", default=None, help="tracker (default: the pipeline's first)")
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
@@ -107,7 +109,7 @@ def main(argv=None):
         stage(f"rendering the sample footage ({width}x{height})")
         dataset = datasets.build("demo", out / "dataset_cache", REPO.parent / "shared" / "data",
                                  args.frames, (width, height))
-        stage(f"{len(dataset)} frames; solving the camera, segmenting, fitting and tracking")
+        stage(f"{len(dataset)} frames; setting up the camera, segmenting, fitting and tracking")
         work = out / "work"
         options = {"joint_targets": joint_targets(dataset, "default_dog"), "frames": None,
                    "camera": args.camera, "work_dir": work, "solver": args.solver}
