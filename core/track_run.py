@@ -17,8 +17,8 @@ from .errors import InputError
 # Trackers with the same two entry points: start_tracking(model, basis, mask, P, subject_frame,
 # settings) -> state and track_frame(model, state, mask, P, subject_frame, settings) -> a result
 # with basis, fit_score, component_valid and state.
-# The first is the default: the benchmark (docs/benchmarks.md) has the silhouette tracker ahead
-# of the paper's on every dataset, in accuracy and speed.
+# The first is the default: in docs/benchmarks.md the silhouette tracker has the higher
+# silhouette IoU on every dataset and the higher PCK on four of five.
 SOLVERS = {"silhouette": silhouette_tracker, "paper": paper_tracker}
 
 
