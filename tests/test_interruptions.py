@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from capture_project import capture_template, project  # noqa: F401 (fixtures)
-from contour_mocap.core import paper_tracker
+from contour_mocap.core.track_run import SOLVERS
 from contour_mocap.operators import tracked_keys
 from contour_mocap.operators.segment import CONTOUR_MOCAP_OT_segment
 from contour_mocap.operators.tracking import CONTOUR_MOCAP_OT_track_forward, _TrackingOperator
@@ -159,7 +159,8 @@ def test_track_stops_at_an_unreadable_mask_keeps_finished_frames_and_resumes(pro
 def test_track_unexpected_solver_error_keeps_finished_frames(project, monkeypatch):
     import bpy
 
-    real, calls = paper_tracker.track_frame, []
+    tracker = next(iter(SOLVERS.values()))   # the default tracker, the one Track Forward runs
+    real, calls = tracker.track_frame, []
 
     def failing_on_third(*args, **kwargs):
         calls.append(1)
@@ -167,7 +168,7 @@ def test_track_unexpected_solver_error_keeps_finished_frames(project, monkeypatc
             raise np.linalg.LinAlgError("Singular matrix")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(paper_tracker, "track_frame", failing_on_third)
+    monkeypatch.setattr(tracker, "track_frame", failing_on_third)
     scene, armature = bpy.context.scene, _armature(bpy)
     start = scene.frame_current
     with pytest.raises(RuntimeError, match="Tracked 2 of 3 frames.*; stopped at an error: LinAlgError"):
