@@ -11,17 +11,11 @@ import shutil
 import pytest
 
 import conftest
+from conftest import ensure_registered
 
 BLEND = "capture.blend"
 
 
-def ensure_registered():
-    import bpy
-    import contour_mocap
-
-    if not hasattr(bpy.types, "CONTOUR_MOCAP_OT_fit_initial_pose"):
-        contour_mocap.register()
-    conftest._registered = True
 
 
 @pytest.fixture(scope="session")
