@@ -39,6 +39,19 @@ def _open(bpy, blend, tmp_path):
     return target
 
 
+def _fitted(bpy, blend, tmp_path, track_frames=0, solver=None):
+    """A private copy of the scene with the model fitted on frame 1 (poses only) and, when asked,
+    tracked over the next frames; returns (scene, armature)."""
+    _open(bpy, blend, tmp_path)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    assert bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False) == {"FINISHED"}
+    if track_frames:
+        options = {"solver": solver} if solver else {}
+        assert bpy.ops.contour_mocap.track_forward(frame_count=track_frames, **options) == {"FINISHED"}
+    return scene, next(o for o in scene.objects if o.type == "ARMATURE")
+
+
 def _pose_keys(armature):
     from bpy_extras import anim_utils
 
@@ -106,23 +119,14 @@ def test_fit_then_track_keys_every_frame(blender, scene_file, tmp_path):
 def test_paper_tracker_runs_through_the_operator(blender, scene_file, tmp_path):
     bpy = blender
     _, blend = scene_file
-    _open(bpy, blend, tmp_path)
-    bpy.context.scene.frame_set(1)
-    assert bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False) == {"FINISHED"}
-    assert bpy.ops.contour_mocap.track_forward(frame_count=2, solver="paper") == {"FINISHED"}
-    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    _, armature = _fitted(bpy, blend, tmp_path, 2, "paper")
     assert _keyed_frames(_pose_keys(armature)) == [1, 2, 3]
 
 
 def test_correction_survives_track_and_propagate(blender, scene_file, tmp_path):
     bpy = blender
     _, blend = scene_file
-    _open(bpy, blend, tmp_path)
-    scene = bpy.context.scene
-    scene.frame_set(1)
-    bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False)
-    bpy.ops.contour_mocap.track_forward(frame_count=16, solver="silhouette")
-    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    scene, armature = _fitted(bpy, blend, tmp_path, 16, "silhouette")
     tracked = _pose_keys(armature)
 
     # the artist corrects frame 9: bends a leg and keys it
@@ -225,12 +229,7 @@ def test_stopping_halfway_keeps_only_finished_frames(blender, scene_file, tmp_pa
 def test_smoothing_keeps_artist_keys_bit_for_bit(blender, scene_file, tmp_path):
     bpy = blender
     _, blend = scene_file
-    _open(bpy, blend, tmp_path)
-    scene = bpy.context.scene
-    scene.frame_set(1)
-    bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False)
-    bpy.ops.contour_mocap.track_forward(frame_count=10)
-    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    scene, armature = _fitted(bpy, blend, tmp_path, 10)
     scene.frame_set(6)
     armature.pose.bones["rfemur"].rotation_euler[2] -= 0.3
     armature.pose.bones["rfemur"].keyframe_insert("rotation_euler", frame=6)
@@ -250,12 +249,7 @@ def test_tracked_action_exports_to_bvh_and_reads_back(blender, scene_file, tmp_p
     the same way (BVH is offsets + rotations, so positions are compared up to the root's place)."""
     bpy = blender
     _, blend = scene_file
-    _open(bpy, blend, tmp_path)
-    scene = bpy.context.scene
-    scene.frame_set(1)
-    bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False)
-    bpy.ops.contour_mocap.track_forward(frame_count=6)
-    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    scene, armature = _fitted(bpy, blend, tmp_path, 6)
     for obj in bpy.context.selected_objects:
         obj.select_set(False)
     armature.select_set(True)
@@ -284,11 +278,7 @@ def test_tracked_action_exports_to_bvh_and_reads_back(blender, scene_file, tmp_p
 def test_undo_restores_the_action_before_tracking(blender, scene_file, tmp_path):
     bpy = blender
     _, blend = scene_file
-    _open(bpy, blend, tmp_path)
-    scene = bpy.context.scene
-    scene.frame_set(1)
-    bpy.ops.contour_mocap.fit_initial_pose(fit_bone_scales=False)
-    armature = next(o for o in scene.objects if o.type == "ARMATURE")
+    scene, armature = _fitted(bpy, blend, tmp_path)
     before = {k: v.copy() for k, v in _pose_keys(armature).items()}
     window = bpy.context.window_manager.windows[0]
     with bpy.context.temp_override(window=window, area=window.screen.areas[0]):  # undo needs a window
