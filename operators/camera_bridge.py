@@ -76,21 +76,31 @@ def cameras_for_frames(scene, camera, frames):
 
     The distortion is that of the clip solving the camera (none for keyed or fixed cameras).
     """
-    if camera is None or camera.type != "CAMERA":
-        raise InputError("there is no scene camera: run Set Up Capture Scene or Set Fixed Camera")
-    clip = solver_clip(scene, camera)
-    distortion = clip_distortion(clip) if clip is not None else NO_DISTORTION
+    _check_camera(camera)   # before any frame changes
     current = (scene.frame_current, scene.frame_subframe)
     result = []
     try:
         for frame in frames:
             scene.frame_set(int(frame))
-            evaluated = camera.evaluated_get(_depsgraph(scene))
-            result.append(FrameCamera(_intrinsics(scene, evaluated, distortion),
-                                      np.array(evaluated.matrix_world, dtype=float)))
+            result.append(camera_now(scene, camera, _depsgraph(scene)))
     finally:
         scene.frame_set(current[0], subframe=current[1])
     return result
+
+
+def _check_camera(camera):
+    if camera is None or camera.type != "CAMERA":
+        raise InputError("there is no scene camera: run Set Up Capture Scene or Set Fixed Camera")
+
+
+def camera_now(scene, camera, depsgraph):
+    """FrameCamera of `camera` as `depsgraph` evaluates it now, without changing frames (what a
+    draw handler may call)."""
+    _check_camera(camera)
+    clip = solver_clip(scene, camera)
+    distortion = clip_distortion(clip) if clip is not None else NO_DISTORTION
+    evaluated = camera.evaluated_get(depsgraph)
+    return FrameCamera(_intrinsics(scene, evaluated, distortion), np.array(evaluated.matrix_world, dtype=float))
 
 
 def camera_for_frame(scene, camera, frame):

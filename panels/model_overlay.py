@@ -12,7 +12,6 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from ..core.camera import NO_DISTORTION, FrameCamera
 from ..core.errors import ContourMocapError, InputError
 from ..core.tracker_model import build_tracker_model
 from ..operators import camera_bridge, rig_bridge
@@ -50,15 +49,8 @@ def model_for(armature):
 
 
 def projection_now(scene, depsgraph):
-    """P (3, 4) of the scene camera as evaluated now (the same intrinsics camera_bridge gives)."""
-    camera = scene.camera
-    if camera is None or camera.type != "CAMERA":
-        raise InputError("there is no scene camera")
-    clip = camera_bridge.solver_clip(scene, camera)
-    distortion = camera_bridge.clip_distortion(clip) if clip is not None else NO_DISTORTION
-    evaluated = camera.evaluated_get(depsgraph)
-    intrinsics = camera_bridge._intrinsics(scene, evaluated, distortion)
-    return FrameCamera(intrinsics, np.array(evaluated.matrix_world, dtype=float)).projection
+    """P (3, 4) of the scene camera as evaluated now."""
+    return camera_bridge.camera_now(scene, scene.camera, depsgraph).projection
 
 
 def current_lines(context):
