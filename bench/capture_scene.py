@@ -61,6 +61,7 @@ def _solved_camera(context, dataset):
     settings = scene.contour_mocap_camera
     settings.auto_keyframes = False   # two frames a third of the clip apart have parallax on an arc
     settings.keyframe_a, settings.keyframe_b = 1, max(2, len(dataset) // 3)
+    settings.feature_spacing, settings.detect_threshold = 30, 0.005   # dense: the subject's share is left out
     run_operator(bpy.ops.contour_mocap.solve_camera)
     truth = np.array([np.asarray(c.camera_to_world)[:3, 3] for c in dataset.cameras()])
     reconstruction = scene.active_clip.tracking.reconstruction
@@ -97,6 +98,19 @@ def mask_datablock(mask, size, name="Subject"):
     return datablock
 
 
+def _segment(scene, clip, dataset, segment_from):
+    """Segment Subject from the ground-truth mask of frame `segment_from` (default: the initial
+    frame) into the cache beside the saved .blend; returns the seconds it took."""
+    first = dataset.initial_frame if segment_from is None else segment_from
+    settings = clip.contour_mocap_segment
+    settings.init_source = "MASK"
+    settings.mask = mask_datablock(dataset.read_mask(first), dataset.size)
+    settings.frame_start = first + 1
+    started = time.perf_counter()
+    run_operator(bpy.ops.contour_mocap.segment)
+    return time.perf_counter() - started
+
+
 def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", segment_from=None):
     """Build and save the capture scene, segmented from the ground-truth mask of frame
     `segment_from` (default: the initial frame); returns (armature, segmentation seconds)."""
@@ -108,6 +122,10 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", s
     context = bpy.context
     scene = context.scene
     clip = _load_clip(scene, dataset)
+    seconds = None
+    if camera == "solve":   # the solve leaves out tracks on the segmented subject: segment first
+        bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
+        seconds = _segment(scene, clip, dataset, segment_from)
     world_to_scene = _known_camera(scene, dataset) if camera == "known" else _solved_camera(context, dataset)
     run_operator(bpy.ops.contour_mocap.setup_scene, follow_solve=(camera == "solve"))
     plane = scene.contour_mocap_camera.subject_plane
@@ -127,15 +145,8 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", s
         run_operator(bpy.ops.contour_mocap.make_reference_model)
     armature = context.active_object
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
-
-    first = dataset.initial_frame if segment_from is None else segment_from
-    settings = clip.contour_mocap_segment
-    settings.init_source = "MASK"
-    settings.mask = mask_datablock(dataset.read_mask(first), dataset.size)
-    settings.frame_start = first + 1
-    started = time.perf_counter()
-    run_operator(bpy.ops.contour_mocap.segment)
-    seconds = time.perf_counter() - started
+    if seconds is None:
+        seconds = _segment(scene, clip, dataset, segment_from)
     scene.frame_set(dataset.initial_frame + 1)
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
     return armature, seconds

@@ -11,6 +11,7 @@ import math
 from contextlib import contextmanager
 
 import bpy
+import cv2
 import numpy as np
 from mathutils import Matrix
 from bpy.props import BoolProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty, StringProperty
@@ -18,9 +19,12 @@ from bpy.props import BoolProperty, FloatProperty, FloatVectorProperty, IntPrope
 from ..core.camera import blender_lens_and_shift, clip_from_pixels
 from ..core.errors import ContourMocapError, InputError
 from ..core.subject_frame import SubjectFrame, ground_from_points
+from ..core.segment_cache import MaskCache
 from ..core.tracks import read_tracks
 from . import polls
 from .camera_bridge import clip_intrinsics
+from .segment import cache_folder
+from .segment_bridge import clip_index, clip_source
 
 SUBJECT_PLANE_NAME = "Subject Plane"
 MIN_SOLVE_TRACKS = 8  # libmv needs 8 tracks common to both keyframes
@@ -53,6 +57,9 @@ class CONTOUR_MOCAP_PG_camera(bpy.types.PropertyGroup):
                                 description="Detect new features every this many frames")
     min_track_length: IntProperty(name="Min Track Length", default=10, min=2,
                                   description="Track segments shorter than this are deleted before solving")
+    subject_margin: IntProperty(name="Subject Margin", default=12, min=0, subtype='PIXEL',
+                                description="With segmentation masks cached, markers within this distance "
+                                            "of the subject are left out of the solve (it moves)")
     subject_plane: PointerProperty(name="Subject Plane", type=bpy.types.Object,
                                    description="Empty whose x-z plane is the ground and x-y plane the motion plane")
 
@@ -207,6 +214,44 @@ def _drop_near_existing(clip, new, existing_names, frame, radius):
         _run(bpy.ops.clip.delete_track, confirm=False)
 
 
+def subject_masks(clip):
+    """{frame: bool mask} of the clip's cached segmentation (Segment Subject), empty without one."""
+    try:
+        cache = MaskCache(cache_folder(clip, clip.contour_mocap_segment))
+        names = clip_source(clip).names
+    except ContourMocapError:
+        return {}
+    first, last = _clip_frames(clip)
+    masks = {}
+    for frame in range(first, last + 1):
+        index = clip_index(clip, frame)
+        if 0 <= index < len(names) and cache.has(names[index]):
+            masks[frame] = cache.read(names[index], shape=(clip.size[1], clip.size[0]))
+    return masks
+
+
+def mute_subject_markers(clip, masks, margin):
+    """Mute every marker inside the subject's mask grown by `margin` pixels: the subject moves
+    against the static scene the solver assumes, so a track on it is an outlier. Returns the count."""
+    if not masks:
+        return 0
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    grown = {f: cv2.dilate(m.astype(np.uint8), kernel) > 0 for f, m in masks.items()}
+    width, height = clip.size
+    muted = 0
+    for track in clip.tracking.tracks:
+        for marker in track.markers:
+            mask = grown.get(marker.frame)
+            if marker.mute or mask is None:
+                continue
+            x = min(max(int(marker.co[0] * width), 0), mask.shape[1] - 1)
+            y = min(max(int((1.0 - marker.co[1]) * height), 0), mask.shape[0] - 1)
+            if mask[y, x]:
+                marker.mute = True
+                muted += 1
+    return muted
+
+
 def _configure_solver(clip, settings):
     tracking = clip.tracking
     tracking.settings.use_tripod_solver = settings.tripod
@@ -238,12 +283,16 @@ def _solve_once(clip):
     return recon.average_error
 
 
-def solve_tracks(context, clip, settings, target_error=0.3, report=print):
+def solve_tracks(context, clip, settings, target_error=0.3, report=print, masks=None):
     """Solve the clip's tracks; clean and re-solve in steps while the error is above target.
+    Markers on the subject (`masks`, {frame: bool mask}, from `subject_masks`) are muted first.
 
     Returns the final average reprojection error in pixels. Raises InputError if there are too
     few tracks or the solver fails.
     """
+    muted = mute_subject_markers(clip, masks or {}, settings.subject_margin)
+    if muted:
+        report('INFO', f"left out {muted} markers on the segmented subject")
     _run(bpy.ops.clip.clean_tracks, frames=settings.min_track_length, error=0.0, action='DELETE_SEGMENTS')
     usable = _usable_tracks(clip, settings.min_track_length)
     if len(usable) < MIN_SOLVE_TRACKS:
@@ -271,10 +320,11 @@ def solve_tracks(context, clip, settings, target_error=0.3, report=print):
 def solve_clip(context, clip, settings, *, target_error=0.3, report=print):
     """Detect, track, clean and solve `clip` with Blender's tracker. Returns the solve error (px)."""
     scene = context.scene
+    masks = subject_masks(clip)  # before the copy: the cache folder is named after the clip
     with clip_transaction(context, clip) as work, clip_editor(context, work) as space:
         scene.frame_start, scene.frame_end = _clip_frames(work)
         detect_and_track(context, work, settings, space)
-        return solve_tracks(context, work, settings, target_error, report)
+        return solve_tracks(context, work, settings, target_error, report, masks)
 
 
 def import_tracks(context, clip, filepath, settings, *, replace=True, target_error=0.3, report=print):
@@ -290,6 +340,7 @@ def import_tracks(context, clip, filepath, settings, *, replace=True, target_err
             raise InputError(f"{filepath}: track {track.name!r} has a marker on frame {outside[0]}, "
                              f"outside the clip's frames 1-{length}")
     scene = context.scene
+    masks = subject_masks(clip)
     with clip_transaction(context, clip) as work, clip_editor(context, work) as space:
         scene.frame_start, scene.frame_end = _clip_frames(work)
         if replace and len(work.tracking.tracks):
@@ -300,7 +351,7 @@ def import_tracks(context, clip, filepath, settings, *, replace=True, target_err
         for track in tracks:
             _write_track(work, track, width, height)
         _goto(scene, space, scene.frame_start)
-        return len(tracks), solve_tracks(context, work, settings, target_error, report)
+        return len(tracks), solve_tracks(context, work, settings, target_error, report, masks)
 
 
 def _write_track(clip, track, width, height):

@@ -482,3 +482,43 @@ def test_fixed_camera_scene_keeps_its_camera(footage, blender):
     backgrounds = camera.data.background_images
     assert camera.data.show_background_images and [b.clip for b in backgrounds] == [scene.active_clip]
     np.testing.assert_allclose(subject_frame(scene).axes[:, 1], (0, 0, 1), atol=1e-6)  # up = world Z
+
+
+def subject_tracks_and_masks(folder):
+    """Tracks on a disc sliding across the frame (a subject walking through the static set), and
+    its mask on every frame, written as a Segment Subject cache named after the footage's frames."""
+    import cv2
+    folder.mkdir()
+    centres = np.column_stack([np.linspace(120, WIDTH - 120, FRAMES), np.full(FRAMES, 0.55 * HEIGHT)])
+    offsets = np.random.default_rng(5).uniform(-30, 30, (12, 2))
+    frames = np.arange(1, FRAMES + 1)
+    tracks = [Track(f"subject_{i}", frames, centres + offset) for i, offset in enumerate(offsets)]
+    for frame, centre in zip(frames, centres):
+        mask = np.zeros((HEIGHT, WIDTH), np.uint8)
+        cv2.circle(mask, tuple(int(v) for v in centre), 45, 255, -1)
+        cv2.imwrite(str(folder / f"frame_{frame:04d}.png"), mask)
+    return tracks
+
+
+def test_markers_on_the_segmented_subject_are_left_out_of_the_solve(footage, blender, tmp_path):
+    """A subject moving through the set carries tracks that no static scene explains: without its
+    masks cleaning deletes the set's tracks with them and the solve fails, as on the demo footage;
+    with the masks cached its markers are muted before the solve and the set solves exactly."""
+    bpy = blender
+    clip = _load_clip(bpy, footage)
+    subject = subject_tracks_and_masks(tmp_path / "masks")
+    path = tmp_path / "tracks.csv"
+    write_tracks_csv(path, ground_truth_tracks() + subject)
+    fixed_keyframes(bpy)
+    with pytest.raises(RuntimeError, match="does not track well enough to solve"):
+        bpy.ops.contour_mocap.import_tracks(filepath=str(path))
+
+    clip.contour_mocap_segment.cache_dir = str(tmp_path / "masks")
+    assert bpy.ops.contour_mocap.import_tracks(filepath=str(path)) == {'FINISHED'}
+    clip = bpy.context.scene.active_clip
+    recon = clip.tracking.reconstruction
+    on_subject = [t for t in clip.tracking.tracks if t.name.startswith("subject_")]
+    assert recon.is_valid and recon.average_error < 0.3
+    assert not any(t.has_bundle for t in on_subject)
+    assert bpy.ops.contour_mocap.setup_scene() == {'FINISHED'}
+    assert path_error(solved_centres(bpy)) < 0.01

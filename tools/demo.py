@@ -1,9 +1,9 @@
 """`make demo`: the main job on the project's own sample, start to finish.
 
 Renders the default dog walking and then sitting, filmed by a moving camera over a textured
-ground; then, as an artist would in Blender: take the camera (keyed from the one the footage was
-filmed with, as imported tracks or a fixed camera give it; `--camera solve` runs Blender's solver
-instead), segment the dog from a first-frame mask, fit the initial pose, track forward to the end. Writes demo_out/demo.blend (footage, solved
+ground; then, as an artist would in Blender: segment the dog from a first-frame mask, solve the
+camera with Blender's tracker leaving the dog's tracks out (`--camera known` keys the camera the
+footage was filmed with instead, as imported tracks or a fixed camera give it), fit the initial pose, track forward to the end. Writes demo_out/demo.blend (footage, solved
 camera, keyed rig), demo_out/overlay.mp4 (model contour and skeleton over the footage, the
 segmented subject's contour in another colour), demo_out/contact_sheet.png, and a metrics table
 against the known motion (demo_out/metrics.json and printed).
@@ -95,9 +95,9 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=None, help="footage length (default: the full walk and sit)")
     parser.add_argument("--size", default="854x480", help="footage size WxH")
     parser.add_argument("--out", type=Path, default=REPO / "demo_out")
-    parser.add_argument("--camera", choices=("known", "solve"), default="known",
-                        help="the camera the footage was filmed with, keyed as an imported camera (default), or "
-                             "solved with Blender's tracker (does not yet converge on this footage: docs/camera.md)")
+    parser.add_argument("--camera", choices=("known", "solve"), default="solve",
+                        help="solved with Blender's tracker, the segmented dog left out (default), or the camera "
+                             "the footage was filmed with, keyed as an imported camera")
     parser.add_argument("--solver", default=None, help="tracker (default: the pipeline's first)")
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
