@@ -100,7 +100,8 @@ def draw_solve_options(layout, context):
         row = layout.row(align=True)
         row.prop(settings, "keyframe_a")
         row.prop(settings, "keyframe_b")
-    for name in ("correlation_min", "feature_spacing", "detect_threshold", "redetect_every", "min_track_length"):
+    for name in ("correlation_min", "feature_spacing", "detect_threshold", "redetect_every", "min_track_length",
+                 "subject_margin"):
         layout.prop(settings, name)
 
 
