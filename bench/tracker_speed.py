@@ -27,73 +27,22 @@ import cv2
 import numpy as np
 
 DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
-SHAPE = (480, 854)
-LOCKED = ("Back", "Torso")
-
-
-def husky_walk(frames):
-    import bpy
-    from contour_mocap.operators import rig_bridge
-
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=str(DATA / "quaternius_animated_animals" / "Husky.glb"))
-    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
-    action = bpy.data.actions["Walk"]
-    armature.animation_data.action = action
-    armature.animation_data.action_slot = action.slots[0]
-    skeleton, vertices, triangles, skin = rig_bridge.rig_arrays(armature, rig_bridge.skinned_meshes(armature)[0])
-    start, end = (int(v) for v in action.frame_range)
-    bases = []
-    for frame in range(start, end):
-        bpy.context.scene.frame_set(frame)
-        bases.append(rig_bridge.pose_basis(armature, skeleton))
-    return skeleton, vertices, triangles, skin, np.array(armature.matrix_world), [bases[f % len(bases)] for f in range(frames)]
 
 
 def scene(frames):
-    from contour_mocap.core.camera import FrameCamera, Intrinsics
-    from contour_mocap.core.paper_tracker import _skin
-    from contour_mocap.core.pose_state import PoseState
-    from contour_mocap.core.silhouette import project, rasterize
-    from contour_mocap.core.subject_frame import SubjectFrame
-    from contour_mocap.core.tracker_model import build_tracker_model
+    import bpy
 
-    skeleton, vertices, triangles, skin, armature_matrix, bases = husky_walk(frames)
-    skeleton.locked = np.array([name in LOCKED for name in skeleton.names])
-    model = build_tracker_model(skeleton, vertices, skin, triangles, armature_matrix=armature_matrix)
-    subject = SubjectFrame.from_axes(np.zeros(3), np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
-    low, high = vertices.min(axis=0), vertices.max(axis=0)
-    centre, size = (low + high) / 2, (high - low)[1]
-    camera_to_world = np.eye(4)
-    camera_to_world[:3, :3] = np.column_stack([[0, 1, 0], [0, 0, 1], [1, 0, 0]])
-    camera_to_world[:3, 3] = [centre[0] + 3 * size, centre[1] + 0.1 * size, centre[2]]
-    P = FrameCamera(Intrinsics(SHAPE[1], SHAPE[0], 1350.0, SHAPE[1] / 2, SHAPE[0] / 2), camera_to_world).projection
-    truth, masks = [], []
-    for frame, basis in enumerate(bases):
-        state = PoseState(model, basis)
-        state.translate(subject.axes[:, 0] * 0.02 * size * frame)
-        truth.append(state.basis.copy())
-        pixels, _ = project(P, _skin(state.skinning_matrices(), skin.joints, model.weights, vertices))
-        masks.append(rasterize(pixels[triangles], SHAPE))
-    return model, subject, P, truth, masks
+    from .husky_walk import read_husky_walk, side_on_clip
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    model, subject, camera, truth, masks = side_on_clip(read_husky_walk(DATA), frames)
+    return model, subject, camera.projection, truth, masks
 
 
 def accuracy(model, subject, truth, bases):
-    from contour_mocap.core.components import TAIL
-    from contour_mocap.core.metrics import in_plane_angles, joint_angle_errors
-    from contour_mocap.core.skeleton import forward_kinematics, joint_positions
+    from .husky_walk import angle_errors_deg
 
-    skeleton = model.skeleton
-    bones = np.flatnonzero((model.components >= 0) & (model.components != TAIL) & ~skeleton.locked)
-    errors = []
-    for estimate, true in zip(bases, truth):
-        angles, _ = in_plane_angles(*joint_positions(skeleton, forward_kinematics(skeleton, estimate, root=model.armature_matrix)),
-                                    subject.matrix)
-        true_angles, in_plane = in_plane_angles(
-            *joint_positions(skeleton, forward_kinematics(skeleton, true, root=model.armature_matrix)), subject.matrix)
-        seen = bones[in_plane[bones] > 0.5 * skeleton.lengths[bones]]
-        errors.append(np.degrees(joint_angle_errors(angles, true_angles, model.parents, seen)).mean())
-    return float(np.mean(errors))
+    return float(np.mean(angle_errors_deg(model, subject, bases, truth)))
 
 
 def main(argv=None):
@@ -113,7 +62,7 @@ def main(argv=None):
     settings = TrackerSettings(**overrides)
     model, subject, P, truth, masks = scene(args.frames)
     print(f"model: {len(model.rest_vertices)} vertices, {len(model.triangles)} triangles, {len(model.skeleton)} bones; "
-          f"{args.frames} frames at {SHAPE[1]}x{SHAPE[0]}; settings {settings}")
+          f"{args.frames} frames at {masks[0].shape[1]}x{masks[0].shape[0]}; settings {settings}")
 
     # the cost of the two building blocks
     state = start_tracking(model, truth[0], masks[0], P, subject.matrix, settings)

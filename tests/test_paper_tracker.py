@@ -6,20 +6,13 @@ held by generous floors (docs/tracker.md has the measured values)."""
 
 import numpy as np
 
-from conftest import data_path
-from contour_mocap.core.camera import FrameCamera, Intrinsics
-from contour_mocap.core.components import TAIL
-from contour_mocap.core.metrics import in_plane_angles, joint_angle_errors, silhouette_iou
-from contour_mocap.core.paper_tracker import TrackerSettings, _skin, track_sequence
-from contour_mocap.core.pose_state import PoseState
-from contour_mocap.core.silhouette import project, rasterize
-from contour_mocap.core.skeleton import forward_kinematics, joint_positions
-from contour_mocap.core.subject_frame import SubjectFrame
-from contour_mocap.core.tracker_model import build_tracker_model
+from conftest import DATA, data_path
+from contour_mocap.bench.husky_walk import LOCKED, SHAPE, angle_errors_deg, read_husky_walk, side_on_clip
+from contour_mocap.core.metrics import silhouette_iou
+from contour_mocap.core.paper_tracker import TrackerSettings, track_sequence
+from contour_mocap.core.silhouette import rasterize
 
-SHAPE = (480, 854)
 FRAMES = 31
-LOCKED = ("Back", "Torso")   # the pelvis end of the spine, locked as the paper locks pelvis and sacrum
 
 
 def test_rasterizer_covers_pixel_centres_and_unions_overlaps():
@@ -35,68 +28,17 @@ def test_rasterizer_covers_pixel_centres_and_unions_overlaps():
 _CACHE = {}
 
 
-def _husky_walk(bpy):
-    """Skeleton, mesh and the Walk action's basis per frame, read from Blender once."""
-    if "husky" in _CACHE:
-        return _CACHE["husky"]
-    from contour_mocap.operators import rig_bridge
-
-    bpy.ops.import_scene.gltf(filepath=str(data_path("quaternius_animated_animals", "Husky.glb")))
-    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
-    action = bpy.data.actions["Walk"]
-    armature.animation_data.action = action
-    armature.animation_data.action_slot = action.slots[0]
-    skeleton, vertices, triangles, skin = rig_bridge.rig_arrays(armature, rig_bridge.skinned_meshes(armature)[0])
-    start, end = (int(v) for v in action.frame_range)
-    bases = []
-    for frame in range(start, end):          # the last frame repeats the first
-        bpy.context.scene.frame_set(frame)
-        bases.append(rig_bridge.pose_basis(armature, skeleton))
-    _CACHE["husky"] = (skeleton, vertices, triangles, skin, np.array(armature.matrix_world), bases)
-    return _CACHE["husky"]
-
-
 def _scene(bpy, locked=LOCKED, frames=FRAMES, rest_locked=False):
-    skeleton, vertices, triangles, skin, armature_matrix, bases = _husky_walk(bpy)
-    skeleton.locked = np.array([name in locked for name in skeleton.names])
-    model = build_tracker_model(skeleton, vertices, skin, triangles, armature_matrix=armature_matrix)
-    # the animal walks towards -Y with +Z up; the camera looks at its left side from +X
-    subject = SubjectFrame.from_axes(np.zeros(3), np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
-    low, high = vertices.min(axis=0), vertices.max(axis=0)
-    centre, size = (low + high) / 2, (high - low)[1]
-    camera_to_world = np.eye(4)
-    camera_to_world[:3, :3] = np.column_stack([[0, 1, 0], [0, 0, 1], [1, 0, 0]])
-    camera_to_world[:3, 3] = [centre[0] + 3 * size, centre[1] + 0.1 * size, centre[2]]
-    camera = FrameCamera(Intrinsics(SHAPE[1], SHAPE[0], 1350.0, SHAPE[1] / 2, SHAPE[0] / 2), camera_to_world)
-    P = camera.projection
+    """The known Husky walk (bench/husky_walk.py); the rig is read from Blender once."""
+    if "husky" not in _CACHE:
+        _CACHE["husky"] = read_husky_walk(DATA)
+    model, subject, camera, truth, masks = side_on_clip(_CACHE["husky"], frames, locked, rest_locked)
     _CACHE["camera"] = camera
-    truth, masks = [], []
-    for frame in range(frames):
-        basis = bases[frame % len(bases)].copy()
-        if rest_locked:
-            basis[skeleton.locked, :3, :3] = np.eye(3)
-        state = PoseState(model, basis)
-        state.translate(subject.axes[:, 0] * 0.02 * size * frame)   # ~9 px of travel per frame
-        truth.append(state.basis.copy())
-        pixels, _ = project(P, _skin(state.skinning_matrices(), skin.joints, model.weights, vertices))
-        masks.append(rasterize(pixels[triangles], SHAPE))
-    return model, subject, P, truth, masks
+    return model, subject, camera.projection, truth, masks
 
 
 def _angle_errors(model, subject, truth, results):
-    skeleton = model.skeleton
-    bones = np.flatnonzero((model.components >= 0) & (model.components != TAIL) & ~skeleton.locked)
-    errors = []
-    for estimate, true in zip(results[1:], truth[1:]):
-        angles, _ = in_plane_angles(*joint_positions(skeleton, forward_kinematics(skeleton, estimate.basis,
-                                                                                  root=model.armature_matrix)),
-                                    subject.matrix)
-        true_angles, in_plane = in_plane_angles(*joint_positions(skeleton, forward_kinematics(
-            skeleton, true, root=model.armature_matrix)), subject.matrix)
-        # bones pointing across the plane (shoulders) have no meaningful in-plane angle
-        seen = bones[in_plane[bones] > 0.5 * skeleton.lengths[bones]]
-        errors.append(np.degrees(joint_angle_errors(angles, true_angles, model.parents, seen)).mean())
-    return np.array(errors)
+    return angle_errors_deg(model, subject, [r.basis for r in results[1:]], truth[1:])
 
 
 def test_tracks_the_husky_walk(blender):
