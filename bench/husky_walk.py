@@ -27,9 +27,7 @@ def read_husky_walk(data_root):
 
     bpy.ops.import_scene.gltf(filepath=str(data_root / "quaternius_animated_animals" / "Husky.glb"))
     armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
-    action = bpy.data.actions["Walk"]
-    armature.animation_data.action = action
-    armature.animation_data.action_slot = action.slots[0]
+    action = rig_bridge.play_action(armature, "Walk")
     skeleton, vertices, triangles, skin = rig_bridge.rig_arrays(armature, rig_bridge.skinned_meshes(armature)[0])
     start, end = (int(v) for v in action.frame_range)
     bases = []

@@ -42,11 +42,7 @@ def rig_clip(glb, action_name, frames=None, start=0):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     armature, meshes = import_rig(glb)
-    action = bpy.data.actions[action_name]
-    armature.animation_data_create()
-    armature.animation_data.action = action
-    if action.slots:
-        armature.animation_data.action_slot = action.slots[0]
+    action = rig_bridge.play_action(armature, action_name)
     first, last = (int(round(v)) for v in action.frame_range)
     period = max(last - first, 1)
     count = int(frames) if frames else period

@@ -179,3 +179,18 @@ def reference_from_armature(armature_object):
     lookup = {name: i for i, name in enumerate(skeleton.names)}
     skeleton.mirror = np.array([lookup.get(s.mirror, -1) for s in settings])
     return ReferenceModel(skeleton, vertices, triangles, skin, components)
+
+
+def play_action(armature_object, action_name):
+    """Make the armature play one of the file's actions (action and its first slot); returns it."""
+    import bpy
+
+    action = bpy.data.actions.get(action_name)
+    if action is None:
+        raise InputError(f"there is no action {action_name!r}; the file has "
+                         f"{sorted(a.name for a in bpy.data.actions)}")
+    animation = armature_object.animation_data or armature_object.animation_data_create()
+    animation.action = action
+    if action.slots:
+        animation.action_slot = action.slots[0]
+    return action

@@ -85,12 +85,10 @@ def test_rasterized_silhouette_matches_blenders_render(blender, tmp_path):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=str(data_path("quaternius_animated_animals", "Husky.glb")))
     armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
-    action = bpy.data.actions["Walk"]
-    armature.animation_data.action = action
-    armature.animation_data.action_slot = action.slots[0]
+    from contour_mocap.operators import rig_bridge
+    action = rig_bridge.play_action(armature, "Walk")
     scene = bpy.context.scene
     scene.frame_set(int(action.frame_range[0]))
-    from contour_mocap.operators import rig_bridge
     skinned = set(rig_bridge.skinned_meshes(armature))
     for obj in scene.objects:
         obj.hide_render = obj.type == "MESH" and obj not in skinned

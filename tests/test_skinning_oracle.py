@@ -19,10 +19,7 @@ def _import_rig(bpy, parts, action_name):
 
     bpy.ops.import_scene.gltf(filepath=str(data_path(*parts)))
     armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
-    action = bpy.data.actions[action_name]
-    armature.animation_data.action = action
-    if action.slots:
-        armature.animation_data.action_slot = action.slots[0]
+    rig_bridge.play_action(armature, action_name)
     return armature, rig_bridge
 
 

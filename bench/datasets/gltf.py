@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 
 from contour_mocap.core.errors import InputError
+from contour_mocap.operators import rig_bridge
 
 from . import synthetic_scene
 from .joint_targets import badja_correspondences, rig_key
@@ -62,13 +63,9 @@ def build(glb, action_name, out_dir, frames=None, width=854, height=480):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     armature, meshes = import_rig(glb)
-    action = bpy.data.actions.get(action_name)
-    if action is None:
+    if action_name not in bpy.data.actions:
         raise InputError(f"{glb.name} has no action {action_name!r}; it has {sorted(a.name for a in bpy.data.actions)}")
-    armature.animation_data_create()
-    armature.animation_data.action = action
-    if action.slots:
-        armature.animation_data.action_slot = action.slots[0]
+    action = rig_bridge.play_action(armature, action_name)
     start, end = (int(round(v)) for v in action.frame_range)
     period = max(end - start, 1)
     count = int(frames) if frames else 2 * period
