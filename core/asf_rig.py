@@ -204,15 +204,6 @@ def amc_basis(rig, motion: AmcMotion):
     return basis
 
 
-def basis_to_euler(rig, basis):
-    """Blender Euler channels (F, J, 3) for bones whose dofs map to Euler channels."""
-    eulers = np.zeros(basis.shape[:2] + (3,))
-    for i, bone_channels in enumerate(rig.channels):
-        if bone_channels.permutation is not None:
-            eulers[:, i] = matrix_to_euler(basis[:, i, :3, :3], bone_channels.euler_order)
-    return eulers
-
-
 def basis_to_amc(rig, basis, frame_numbers=None, angle_unit="deg"):
     """An AMC motion (values in `angle_unit` and file lengths) from pose basis (F, J, 4, 4)."""
     skeleton = rig.skeleton

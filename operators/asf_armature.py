@@ -14,10 +14,8 @@ import numpy as np
 from mathutils import Matrix
 
 from ..core.asf import AsfBone, AsfRoot, AsfSkeleton
-from ..core.asf_rig import ROOT, asf_rig, basis_to_euler
+from ..core.asf_rig import ROOT, asf_rig
 from ..core.errors import InputError
-from ..core.rotations import matrix_to_quaternion
-from . import keys
 from .rig_bridge import pose_basis
 
 ASF_PROPERTY = "contour_mocap_asf"   # JSON on the armature data: header facts of the ASF
@@ -139,20 +137,6 @@ def asf_of_armature(armature_object):
                      position=np.array(root["position"]), orientation=np.array(root["orientation"])),
         bones=bones, hierarchy=hierarchy,
     )
-
-
-def key_basis(armature_object, rig, basis, frames, action_name):
-    """Write pose `basis` (F, J, 4, 4) as keys on `frames`, in each bone's rotation mode."""
-    skeleton = rig.skeleton
-    eulers = basis_to_euler(rig, basis)
-    rotations = []
-    for j, name in enumerate(skeleton.names):
-        if armature_object.pose.bones[name].rotation_mode == "QUATERNION":
-            rotations.append(matrix_to_quaternion(basis[:, j, :3, :3]))
-        else:
-            rotations.append(eulers[:, j])
-    locations = basis[:, :, :3, 3]
-    keys.write_pose_keys(armature_object, frames, skeleton, rotations, locations, action_name)
 
 
 def sampled_basis(context, armature_object, skeleton, frames):

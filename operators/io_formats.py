@@ -14,7 +14,7 @@ from ..core.asf_rig import amc_basis, basis_to_amc
 from ..core.errors import ContourMocapError, InputError
 from ..core.skinning import SkinWeights
 from ..core.wgt import SkinWeightsFile, read_wgt, write_wgt
-from . import asf_armature, rig_bridge
+from . import asf_armature, keys, rig_bridge
 
 
 def _active_asf_armature(context):
@@ -89,7 +89,7 @@ class CONTOUR_MOCAP_OT_import_amc(_OnAsfArmature, bpy.types.Operator, ImportHelp
         start = context.scene.frame_start if self.start_frame < 0 else self.start_frame
         frames = [start + k for k in range(len(basis))]
         name = bpy.path.display_name_from_filepath(self.filepath)
-        asf_armature.key_basis(armature, rig, basis, frames, name)
+        keys.write_pose_keys(armature, rig.skeleton, frames, basis, name)
         if self.set_scene_range and frames:
             context.scene.frame_start, context.scene.frame_end = frames[0], frames[-1]
         self.report({"INFO"}, f"Keyed {len(frames)} frames from {name}")

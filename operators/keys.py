@@ -8,6 +8,8 @@ import bpy
 import numpy as np
 from bpy_extras import anim_utils
 
+from ..core.rotations import matrix_to_euler, matrix_to_quaternion
+
 _INTERPOLATION = {item.identifier: item.value for item in bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items}
 
 
@@ -47,22 +49,34 @@ def set_curve(channelbag, data_path, index, group, frames, values, interpolation
     return curve
 
 
-def write_pose_keys(armature_object, frames, skeleton, rotations, locations=None, action_name=None):
-    """Key every bone of `skeleton` on `frames`.
-
-    `rotations[j]` is bone j's (F, 3) Euler angles or (F, 4) quaternions (w, x, y, z), as its pose
-    bone's rotation_mode says; `locations` (F, J, 3) keys `location` of the bones whose pose
-    bones can move (location not locked), or is None.
-    """
-    channelbag = ensure_channelbag(armature_object, action_name or f"{armature_object.name}Action")
-    pose_bones = armature_object.pose.bones
+def pose_channels(armature_object, skeleton, basis):
+    """Per bone (bone index, data_path, values (F, n)): rotation in each pose bone's rotation mode,
+    continuous over time, plus location for bones that translate; from basis (F, J, 4, 4)."""
+    channels = []
     for j, name in enumerate(skeleton.names):
-        pose_bone = pose_bones[name]
-        quaternion = pose_bone.rotation_mode == "QUATERNION"
-        path = f'pose.bones["{name}"].rotation_{"quaternion" if quaternion else "euler"}'
-        for axis in range(4 if quaternion else 3):
-            set_curve(channelbag, path, axis, name, frames, rotations[j][:, axis])
-        if locations is not None and not all(pose_bone.lock_location):
-            for axis in range(3):
-                set_curve(channelbag, f'pose.bones["{name}"].location', axis, name, frames, locations[:, j, axis])
+        pose_bone = armature_object.pose.bones[name]
+        linear = basis[:, j, :3, :3]
+        rotation = linear / np.linalg.norm(linear, axis=1, keepdims=True)
+        prefix = f'pose.bones["{name}"]'
+        if pose_bone.rotation_mode == "QUATERNION":
+            quaternions = matrix_to_quaternion(rotation)
+            flips = np.cumprod(np.where(np.sum(quaternions[1:] * quaternions[:-1], axis=1) < 0, -1.0, 1.0))
+            quaternions[1:] *= flips[:, None]
+            channels.append((j, f"{prefix}.rotation_quaternion", quaternions))
+        elif pose_bone.rotation_mode == "AXIS_ANGLE":
+            continue
+        else:
+            channels.append((j, f"{prefix}.rotation_euler", np.unwrap(matrix_to_euler(rotation, pose_bone.rotation_mode), axis=0)))
+        if not all(pose_bone.lock_location) or pose_bone.parent is None:
+            channels.append((j, f"{prefix}.location", basis[:, j, :3, 3]))
+    return channels
+
+
+def write_pose_keys(armature_object, skeleton, frames, basis, action_name):
+    """Key the pose `basis` (F, J, 4, 4) of every bone on `frames` (rotation, and location where
+    the bone translates); returns the channelbag."""
+    channelbag = ensure_channelbag(armature_object, action_name)
+    for bone, path, values in pose_channels(armature_object, skeleton, basis):
+        for axis in range(values.shape[1]):
+            set_curve(channelbag, path, axis, skeleton.names[bone], frames, values[:, axis])
     return channelbag

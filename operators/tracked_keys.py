@@ -9,7 +9,6 @@ ID-property data, so it survives a .blend opened without the extension.
 
 import numpy as np
 
-from ..core.rotations import matrix_to_euler, matrix_to_quaternion
 from . import keys
 
 RECORD = "contour_mocap_tracked"
@@ -76,29 +75,6 @@ def fit_scores(armature, frames):
     return [keys.get(float(f), float("nan")) for f in frames]
 
 
-def pose_channels(armature, skeleton, basis):
-    """Per bone: (data_path, values (F, n)) for rotation, plus location for bones that translate,
-    from basis (F, J, 4, 4), in each pose bone's rotation mode, continuous over time."""
-    channels = []
-    for j, name in enumerate(skeleton.names):
-        pose_bone = armature.pose.bones[name]
-        linear = basis[:, j, :3, :3]
-        rotation = linear / np.linalg.norm(linear, axis=1, keepdims=True)
-        prefix = f'pose.bones["{name}"]'
-        if pose_bone.rotation_mode == "QUATERNION":
-            quaternions = matrix_to_quaternion(rotation)
-            flips = np.cumprod(np.where(np.sum(quaternions[1:] * quaternions[:-1], axis=1) < 0, -1.0, 1.0))
-            quaternions[1:] *= flips[:, None]
-            channels.append((j, f"{prefix}.rotation_quaternion", quaternions))
-        elif pose_bone.rotation_mode == "AXIS_ANGLE":
-            continue
-        else:
-            channels.append((j, f"{prefix}.rotation_euler", np.unwrap(matrix_to_euler(rotation, pose_bone.rotation_mode), axis=0)))
-        if not all(pose_bone.lock_location) or pose_bone.parent is None:
-            channels.append((j, f"{prefix}.location", basis[:, j, :3, 3]))
-    return channels
-
-
 def write_tracked(armature, skeleton, frames, basis, scores, moving):
     """Key `frames` (skipping none: the caller leaves artist frames out) and record the keys.
 
@@ -108,7 +84,7 @@ def write_tracked(armature, skeleton, frames, basis, scores, moving):
     action = _action(armature)
     record = dict(action.get(RECORD, {}))
     frames = np.asarray(frames, np.float64)
-    for bone, path, values in pose_channels(armature, skeleton, basis):
+    for bone, path, values in keys.pose_channels(armature, skeleton, basis):
         if not moving[bone]:
             continue
         group = skeleton.names[bone]
@@ -129,12 +105,8 @@ def write_tracked(armature, skeleton, frames, basis, scores, moving):
 
 def key_pose(armature, skeleton, frame, basis):
     """Key one pose as the artist's (rotation, location and scale of every bone; not recorded)."""
-    channelbag = keys.ensure_channelbag(armature, ACTION_NAME)
-    frames = [frame]
-    for bone, path, values in pose_channels(armature, skeleton, basis[None]):
-        for axis in range(values.shape[1]):
-            keys.set_curve(channelbag, path, axis, skeleton.names[bone], frames, values[:, axis])
+    channelbag = keys.write_pose_keys(armature, skeleton, [frame], basis[None], ACTION_NAME)
     for j, name in enumerate(skeleton.names):
         scale = np.linalg.norm(basis[j, :3, :3], axis=0)
         for axis in range(3):
-            keys.set_curve(channelbag, f'pose.bones["{name}"].scale', axis, name, frames, [scale[axis]])
+            keys.set_curve(channelbag, f'pose.bones["{name}"].scale', axis, name, [frame], [scale[axis]])
