@@ -30,6 +30,20 @@ from contour_mocap.core.tracker_model import build_tracker_model
 REPO = Path(__file__).resolve().parents[1]
 DATASETS = REPO / "bench_out" / "datasets"
 TRACKERS = {"paper": paper_tracker, "silhouette": silhouette_tracker}
+SETTINGS = {"paper": paper_tracker.TrackerSettings, "silhouette": silhouette_tracker.SilhouetteTrackerSettings}
+
+
+def tracker_settings(name, overrides):
+    """The tracker's settings with the `--setting` overrides that are its fields (values parsed
+    as the default's type)."""
+    cls = SETTINGS[name]
+    defaults = cls()
+    own = {}
+    for key, text in overrides.items():
+        if hasattr(defaults, key):
+            kind = type(getattr(defaults, key))
+            own[key] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
+    return cls(**own)
 
 
 def rig_clip(glb, action_name, frames=None, start=0):
@@ -118,7 +132,7 @@ def score(model, dataset, bases, frames):
             "angle_error_deg": float(np.nanmean(angle_errors_deg(np.array(angles), angle_truth[frames])))}
 
 
-def compare(dataset_dir, frames=None, trackers=("paper", "silhouette")):
+def compare(dataset_dir, frames=None, trackers=("paper", "silhouette"), overrides=None):
     """Scores of each tracker on a gltf dataset from its true initial pose."""
     from contour_mocap.bench.datasets.contract import Dataset
 
@@ -136,11 +150,13 @@ def compare(dataset_dir, frames=None, trackers=("paper", "silhouette")):
     rows = {}
     for name in trackers:
         tracker = TRACKERS[name]
+        settings = tracker_settings(name, overrides or {})
         began, began_cpu = time.perf_counter(), time.process_time()
-        state = tracker.start_tracking(model, bases[start], masks[0], cameras[start].projection, subject)
+        state = tracker.start_tracking(model, bases[start], masks[0], cameras[start].projection, subject,
+                                       settings=settings)
         tracked, flagged = [], 0
         for f, mask in zip(order[1:], masks[1:]):
-            result = tracker.track_frame(model, state, mask, cameras[f].projection, subject)
+            result = tracker.track_frame(model, state, mask, cameras[f].projection, subject, settings=settings)
             state = result.state
             tracked.append(result.basis)
             flagged += bool(getattr(result, "flagged", False))
@@ -159,9 +175,15 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=None, help="track at most this many frames")
     parser.add_argument("--tracker", action="append", choices=sorted(TRACKERS))
     parser.add_argument("--out", type=Path, default=None, help="write the scores as JSON")
+    parser.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
+                        help="override a tracker setting (applied to each tracker that has it)")
     args = parser.parse_args(argv)
+    overrides = dict(item.split("=", 1) for item in args.setting)
+    unknown = [k for k in overrides if not any(hasattr(cls(), k) for cls in SETTINGS.values())]
+    if unknown:
+        parser.error(f"no tracker has the setting(s) {', '.join(unknown)}")
     names = args.dataset or ["gltf_Husky.glb_Walk", "gltf_Fox.glb_Walk"]
-    results = {name: compare(DATASETS / name, args.frames, tuple(args.tracker or ("paper", "silhouette")))
+    results = {name: compare(DATASETS / name, args.frames, tuple(args.tracker or ("paper", "silhouette")), overrides)
                for name in names}
     if args.out:
         args.out.write_text(json.dumps(results, indent=1) + "\n")

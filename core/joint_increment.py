@@ -22,16 +22,19 @@ from .skeleton import forward_kinematics
 @dataclass(frozen=True)
 class Freedoms:
     """The increment's layout: rotations (bone, axis column of the subject frame), then root
-    translation along subject x and y, then optional root yaw about subject y."""
+    translation along subject x and y, then optional translation along subject z (towards or
+    away from a camera facing the plane: the subject grows or shrinks in the image), then
+    optional root yaw about subject y."""
 
     bones: np.ndarray        # (R,) bone per rotation
     axes: np.ndarray         # (R,) 0, 1, 2: subject x, y or z
     translate: bool = True
     yaw: bool = False
+    depth: bool = False
 
     @property
     def size(self):
-        return len(self.bones) + 2 * self.translate + self.yaw
+        return len(self.bones) + 2 * self.translate + self.depth + self.yaw
 
 
 def local_axis_rotations(world, bones, axes_world, angles):
@@ -64,6 +67,9 @@ def apply_increment(model, basis, world, freedoms, delta, subject_axes):
     if freedoms.translate:
         rigid[:3, 3] = subject_axes[:, 0] * delta[index] + subject_axes[:, 1] * delta[index + 1]
         index += 2
+    if freedoms.depth:
+        rigid[:3, 3] += subject_axes[:, 2] * delta[index]
+        index += 1
     if freedoms.yaw and delta[index]:
         head = world[model.root_frames[0], :3, 3]
         turn = np.eye(4)
@@ -125,6 +131,8 @@ def point_jacobian(model, world, freedoms, subject_axes, points, joints, coeffic
     n = len(position)
     if freedoms.translate:
         columns.append(np.broadcast_to(subject_axes[:, :2].T, (n, 2, 3)))
+    if freedoms.depth:
+        columns.append(np.broadcast_to(subject_axes[:, 2], (n, 1, 3)))
     if freedoms.yaw:
         head = world[model.root_frames[0], :3, 3]
         columns.append(np.cross(subject_axes[:, 1], position - head)[:, None])
@@ -138,25 +146,29 @@ def point_jacobian(model, world, freedoms, subject_axes, points, joints, coeffic
 
 def limit_violations(model, basis, start_basis, bones):
     """(len(bones),) True where a bone's rotation breaks its joint limits or a locked axis
-    (a limit already broken at the start may only be approached, as in PoseState)."""
+    (a limit already broken at the start may only be approached, as in PoseState).
+
+    Vectorized per Euler order: the LM step tests every free bone several times a frame."""
     skeleton = model.skeleton
+    bones = np.asarray(bones, np.int64)
     bad = np.zeros(len(bones), bool)
-    for row, bone in enumerate(bones):
-        free = skeleton.free_axes[bone]
-        low, high = skeleton.limits[bone, :, 0], skeleton.limits[bone, :, 1]
-        if free.all() and not (np.isfinite(low).any() or np.isfinite(high).any()):
-            continue
-        order = skeleton.euler_orders[bone]
-        before = matrix_to_euler(_unit(start_basis[bone, :3, :3]), order)
-        after = matrix_to_euler(_unit(basis[bone, :3, :3]), order)
-        if np.any(np.abs(after - before)[~free] > 1e-9):
-            bad[row] = True
-            continue
-        excess_before = np.maximum(low - before, 0) + np.maximum(before - high, 0)
-        excess_after = np.maximum(low - after, 0) + np.maximum(after - high, 0)
-        bad[row] = bool(np.any(excess_after > excess_before + 1e-12))
+    free = skeleton.free_axes[bones]
+    low, high = skeleton.limits[bones, :, 0], skeleton.limits[bones, :, 1]
+    checked = ~free.all(axis=1) | np.isfinite(low).any(axis=1) | np.isfinite(high).any(axis=1)
+    orders = np.asarray(skeleton.euler_orders, dtype=object)[bones]
+    for order in set(orders[checked]):
+        rows = np.flatnonzero(checked & (orders == order))
+        chosen = bones[rows]
+        before = matrix_to_euler(_unit(start_basis[chosen, :3, :3]), order)
+        after = matrix_to_euler(_unit(basis[chosen, :3, :3]), order)
+        locked_moved = np.any((np.abs(after - before) > 1e-9) & ~free[rows], axis=1)
+        lo, hi = low[rows], high[rows]
+        excess_before = np.maximum(lo - before, 0) + np.maximum(before - hi, 0)
+        excess_after = np.maximum(lo - after, 0) + np.maximum(after - hi, 0)
+        bad[rows] = locked_moved | np.any(excess_after > excess_before + 1e-12, axis=1)
     return bad
 
 
 def _unit(rotation):
-    return rotation / np.linalg.norm(rotation, axis=0)
+    """Rotation part of (..., 3, 3) matrices whose columns may carry a bone scale."""
+    return rotation / np.linalg.norm(rotation, axis=-2, keepdims=True)

@@ -60,6 +60,9 @@ class SilhouetteTrackerSettings:
     max_step_deg: float = 25.0          # largest rotation of one bone in one step
     track_tail: bool = True             # the paper leaves the tail out; here it is tracked
     root_yaw: bool = False              # out of plane: turn about subject y
+    prior_yaw_deg: float = 20.0         # sigma of the root's yaw away from the prediction
+    root_depth: bool = False            # out of plane: move along subject z (nearer or farther)
+    prior_depth: float = 0.05           # sigma of that move, as a share of the distance to the camera
     leg_abduction: bool = False         # out of plane: legs swing about subject x
     swap_test: bool = True              # refit overlapping leg pairs from the swapped hypothesis
     swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
@@ -116,7 +119,7 @@ def freedoms_of(model, settings):
                 tops.append(members[np.argmin(model.depth[members])])
         bones = np.concatenate([bones, tops]).astype(np.int64)
         axes = np.concatenate([axes, np.zeros(len(tops), np.int64)])
-    return Freedoms(bones, axes, True, settings.root_yaw)
+    return Freedoms(bones, axes, True, settings.root_yaw, settings.root_depth)
 
 
 def _matrix(value):
@@ -254,6 +257,11 @@ class _FrameFit:
                 moved, _ = project(self.P, (root + 1e-3 * self.axes[:, k])[None])
                 pixels = max(float(np.linalg.norm(moved - here)), 1e-9)
                 sigma[len(f.bones) + k] = self.settings.prior_px * 1e-3 / pixels
+            if f.depth:
+                camera = -np.linalg.solve(self.P[:, :3], self.P[:, 3])
+                sigma[len(f.bones) + 2] = self.settings.prior_depth * float(np.linalg.norm(root - camera))
+        if f.yaw:
+            sigma[-1] = np.radians(self.settings.prior_yaw_deg)
         return sigma
 
     def step_with_limits(self, basis, world, delta, start_basis):
