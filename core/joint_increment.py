@@ -51,17 +51,24 @@ def local_axis_rotations(world, bones, axes_world, angles):
     return out
 
 
-def apply_increment(model, basis, world, freedoms, delta, subject_axes):
-    """The pose (basis, world) after `delta` (freedoms.size,) from (basis, world)."""
-    old_basis, basis = basis, basis.copy()
-    count = len(freedoms.bones)
-    rotations = delta[:count]
+def rotated_basis(basis, world, freedoms, delta, subject_axes):
+    """A copy of `basis` with the increment's bone rotations composed on (no kinematics: a
+    joint-limit test needs only the bones' own bases)."""
+    basis = basis.copy()
+    rotations = delta[:len(freedoms.bones)]
     moved = rotations != 0
     if moved.any():
         bones = freedoms.bones[moved]
         local = local_axis_rotations(world, bones, subject_axes[:, freedoms.axes[moved]].T, rotations[moved])
         for bone, rotation in zip(bones, local):
             basis[bone] = basis[bone] @ rotation
+    return basis
+
+
+def apply_increment(model, basis, world, freedoms, delta, subject_axes):
+    """The pose (basis, world) after `delta` (freedoms.size,) from (basis, world)."""
+    old_basis, basis = basis, rotated_basis(basis, world, freedoms, delta, subject_axes)
+    count = len(freedoms.bones)
     rigid = np.eye(4)
     index = count
     if freedoms.translate:
@@ -144,29 +151,41 @@ def point_jacobian(model, world, freedoms, subject_axes, points, joints, coeffic
     return np.transpose(jac, (0, 2, 1))
 
 
-def limit_violations(model, basis, start_basis, bones):
-    """(len(bones),) True where a bone's rotation breaks its joint limits or a locked axis
-    (a limit already broken at the start may only be approached, as in PoseState).
+class LimitTest:
+    """Which bone rotations break their joint limits or a locked axis, against a start pose (a
+    limit already broken at the start may only be approached, as in PoseState).
 
-    Vectorized per Euler order: the LM step tests every free bone several times a frame."""
-    skeleton = model.skeleton
-    bones = np.asarray(bones, np.int64)
-    bad = np.zeros(len(bones), bool)
-    free = skeleton.free_axes[bones]
-    low, high = skeleton.limits[bones, :, 0], skeleton.limits[bones, :, 1]
-    checked = ~free.all(axis=1) | np.isfinite(low).any(axis=1) | np.isfinite(high).any(axis=1)
-    orders = np.asarray(skeleton.euler_orders, dtype=object)[bones]
-    for order in set(orders[checked]):
-        rows = np.flatnonzero(checked & (orders == order))
-        chosen = bones[rows]
-        before = matrix_to_euler(_unit(start_basis[chosen, :3, :3]), order)
-        after = matrix_to_euler(_unit(basis[chosen, :3, :3]), order)
-        locked_moved = np.any((np.abs(after - before) > 1e-9) & ~free[rows], axis=1)
-        lo, hi = low[rows], high[rows]
-        excess_before = np.maximum(lo - before, 0) + np.maximum(before - hi, 0)
-        excess_after = np.maximum(lo - after, 0) + np.maximum(after - hi, 0)
-        bad[rows] = locked_moved | np.any(excess_after > excess_before + 1e-12, axis=1)
-    return bad
+    The start's Euler angles are taken once: the fit tests every free bone several times a
+    step, and the start is fixed for a whole solve. Vectorized per Euler order."""
+
+    def __init__(self, model, start_basis):
+        skeleton = model.skeleton
+        self.free = skeleton.free_axes
+        self.low, self.high = skeleton.limits[:, :, 0], skeleton.limits[:, :, 1]
+        self.checked = ~self.free.all(axis=1) | np.isfinite(self.low).any(axis=1) | np.isfinite(self.high).any(axis=1)
+        self.orders = np.asarray(skeleton.euler_orders, dtype=object)
+        self.start = np.zeros((len(self.free), 3))
+        for order in set(self.orders[self.checked]):
+            rows = np.flatnonzero(self.checked & (self.orders == order))
+            self.start[rows] = matrix_to_euler(_unit(start_basis[rows, :3, :3]), order)
+
+    def violations(self, basis, bones):
+        """(len(bones),) True where bone's rotation in `basis` breaks a limit."""
+        bones = np.asarray(bones, np.int64)
+        bad = np.zeros(len(bones), bool)
+        checked = self.checked[bones]
+        orders = self.orders[bones]
+        for order in set(orders[checked]):
+            rows = np.flatnonzero(checked & (orders == order))
+            chosen = bones[rows]
+            before = self.start[chosen]
+            after = matrix_to_euler(_unit(basis[chosen, :3, :3]), order)
+            locked_moved = np.any((np.abs(after - before) > 1e-9) & ~self.free[chosen], axis=1)
+            low, high = self.low[chosen], self.high[chosen]
+            excess_before = np.maximum(low - before, 0) + np.maximum(before - high, 0)
+            excess_after = np.maximum(low - after, 0) + np.maximum(after - high, 0)
+            bad[rows] = locked_moved | np.any(excess_after > excess_before + 1e-12, axis=1)
+        return bad
 
 
 def _unit(rotation):

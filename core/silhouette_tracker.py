@@ -27,14 +27,16 @@ The fit runs at `scale` of the image resolution (the fields and outlines are sma
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from .components import COMPONENT_NAMES, LEFT_FORELEG, LEFT_HIND_LEG, RIGHT_FORELEG, RIGHT_HIND_LEG, TAIL
 from .errors import InputError
-from .joint_increment import Freedoms, apply_increment, limit_violations, point_jacobian
+from .joint_increment import Freedoms, LimitTest, apply_increment, point_jacobian, rotated_basis
 from .metrics import silhouette_iou
-from .silhouette import model_contour, project
+from .silhouette import bounding_box, model_contour, project, rasterize
 from .skeleton import forward_kinematics
+from .skinning import linear_blend_skinning
 from .subject_field import subject_field
 
 LEG_PAIRS = ((LEFT_FORELEG, RIGHT_FORELEG), (LEFT_HIND_LEG, RIGHT_HIND_LEG))
@@ -64,6 +66,9 @@ class SilhouetteTrackerSettings:
     root_depth: bool = False            # out of plane: move along subject z (nearer or farther)
     prior_depth: float = 0.05           # sigma of that move, as a share of the distance to the camera
     leg_abduction: bool = False         # out of plane: legs swing about subject x
+    pin_weight: float = 2.0             # artist pins (bone ends at pixels) against the contour terms
+    register_px: float = 0.0            # search radius of the whole-body shift before the fit (0: off)
+    register_gain: float = 0.02         # IoU the shift must gain to be taken
     swap_test: bool = True              # refit overlapping leg pairs from the swapped hypothesis
     swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
     swap_margin: float = 0.05           # the swap wins only if it costs this share less
@@ -197,8 +202,28 @@ class _Linearization:
             cost += weight * float(np.where(a <= k, 0.5 * r * r, k * (a - 0.5 * k)).sum())
             H = H + weight * (rows.T * w) @ rows
             g = g + weight * (rows.T * w) @ r
+        if fit.pins is not None:
+            r_p, rows_p = self._pin_residuals(fit)
+            weight = settings.pin_weight / max(len(r_p), 1)
+            a = np.abs(r_p)
+            k = settings.robust_px
+            w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
+            cost += weight * float(np.where(a <= k, 0.5 * r_p * r_p, k * (a - 0.5 * k)).sum())
+            H = H + weight * (rows_p.T * w) @ rows_p
+            g = g + weight * (rows_p.T * w) @ r_p
         self.cost, self.H, self.g = cost, H, g
         self.inliers = np.count_nonzero(use_m) + np.count_nonzero(use_s)
+
+    def _pin_residuals(self, fit):
+        """(2p,) pixel offsets of the pinned bone ends from their targets and (2p, N) rows: a
+        head moves with its bone's frame, a tail too, so each is a point skinned to one bone."""
+        bones, tails, targets = fit.pins
+        heads = self.world[bones, :3, 3]
+        ends = heads + tails[:, None] * self.world[bones, :3, 1] * fit.model.skeleton.lengths[bones, None]
+        xy, _ = project(fit.P, ends)
+        jacobian = point_jacobian(fit.model, self.world, fit.freedoms, fit.axes, ends[:, None],
+                                  bones[:, None], np.ones((len(bones), 1)), fit.P)
+        return (xy - targets).ravel(), jacobian.reshape(-1, fit.freedoms.size)
 
     def mean_residual(self):
         values = np.concatenate([np.abs(self.r_m[self.use_m]), self.r_s[self.use_s]])
@@ -222,7 +247,7 @@ class _Linearization:
 
 
 class _FrameFit:
-    def __init__(self, model, mask, P, subject_frame, settings):
+    def __init__(self, model, mask, P, subject_frame, settings, pins=None):
         self.model, self.settings = model, settings
         P = _matrix(P)
         if P.shape != (3, 4):
@@ -236,6 +261,7 @@ class _FrameFit:
         tracked[TAIL] = settings.track_tail
         self.tracked_component = tracked
         self.counts = {"evaluations": 0, "accepted": 0, "swap_tests": 0}
+        self.pins = _pin_arrays(pins, settings.scale)
 
     def world_of(self, basis):
         return forward_kinematics(self.model.skeleton, basis, root=self.model.armature_matrix)
@@ -245,6 +271,15 @@ class _FrameFit:
         if outline_of is None:
             self.counts["outlines"] = self.counts.get("outlines", 0) + 1
         return _Linearization(self, basis, world, outline_of)
+
+    def model_mask(self, world):
+        """The model's silhouette at the working scale, cropped to its box, and the box."""
+        model = self.model
+        vertices = linear_blend_skinning(model.rest_vertices, model.skin, world @ model.inverse_rest,
+                                         model.skeleton.deform)
+        pixels, _ = project(self.P, vertices)
+        box = bounding_box(pixels, self.field.mask.shape, margin=1)
+        return rasterize(pixels[model.triangles], self.field.mask.shape, box), box
 
     def prior_widths(self, world):
         """(N,) sigma per freedom: radians for rotations, metres for the root's translation."""
@@ -264,21 +299,30 @@ class _FrameFit:
             sigma[-1] = np.radians(self.settings.prior_yaw_deg)
         return sigma
 
-    def step_with_limits(self, basis, world, delta, start_basis):
-        trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes)
+    def shift_increment(self, world, shift):
+        """The increment moving the root along subject x and y so its image moves by `shift`."""
+        delta = np.zeros(self.freedoms.size)
+        root = world[self.model.root_frames[0], :3, 3]
+        here, _ = project(self.P, root[None])
+        columns = [project(self.P, (root + 1e-3 * self.axes[:, k])[None])[0][0] - here[0] for k in (0, 1)]
+        metres = np.linalg.lstsq(np.column_stack(columns) / 1e-3, np.asarray(shift), rcond=None)[0]
+        delta[len(self.freedoms.bones):len(self.freedoms.bones) + 2] = metres
+        return delta
+
+    def step_with_limits(self, basis, world, delta, limits):
+        """The pose after `delta`, its rotations halved (up to four times, then dropped) for the
+        bones whose joint limits they would break; limits are tested on the bones' own bases,
+        so the kinematics run once."""
         rotation = np.flatnonzero(delta[:len(self.freedoms.bones)])
-        for _ in range(4):
-            bad = limit_violations(self.model, trial_basis, start_basis, self.freedoms.bones[rotation])
+        bones = self.freedoms.bones[rotation]
+        for attempt in range(5):
+            trial = rotated_basis(basis, world, self.freedoms, delta, self.axes)
+            bad = limits.violations(trial, bones)
             if not bad.any():
-                return trial_basis, trial_world, delta
+                break
             delta = delta.copy()
-            delta[rotation[bad]] *= 0.5
-            trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes)
-        bad = limit_violations(self.model, trial_basis, start_basis, self.freedoms.bones[rotation])
-        if bad.any():
-            delta = delta.copy()
-            delta[rotation[bad]] = 0.0
-            trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes)
+            delta[rotation[bad]] = 0.0 if attempt == 4 else delta[rotation[bad]] * 0.5
+        trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes)
         return trial_basis, trial_world, delta
 
     def solve(self, basis, world, iterations, final_outline=True):
@@ -288,6 +332,7 @@ class _FrameFit:
         total increment."""
         settings = self.settings
         inverse_var = 1.0 / self.prior_widths(world) ** 2
+        limits = LimitTest(self.model, basis)
         total = np.zeros(self.freedoms.size)
         current = self.linearize(basis, world)
         cost = current.cost
@@ -307,7 +352,7 @@ class _FrameFit:
             largest = np.abs(delta[:rotations]).max(initial=0.0)
             if largest > max_step:
                 delta *= max_step / largest
-            trial_basis, trial_world, delta = self.step_with_limits(current.basis, current.world, delta, basis)
+            trial_basis, trial_world, delta = self.step_with_limits(current.basis, current.world, delta, limits)
             trial = self.linearize(trial_basis, trial_world, current)
             since += 1
             trial_cost = trial.cost + 0.5 * float((inverse_var * (total + delta) ** 2).sum())
@@ -323,6 +368,47 @@ class _FrameFit:
         if final_outline and current.model_mask is None:
             current = self.linearize(current.basis, current.world)
         return current, total
+
+
+def registration_shift(fit, model_mask, box):
+    """(dx, dy) working pixels moving the model's silhouette onto the subject's best, searched
+    within `register_px`, or None when no shift gains `register_gain` IoU.
+
+    A fast subject (a dog running at the camera's side, hand-held footage panned after it)
+    moves farther between frames than the local fit reaches; for a fixed silhouette, overlap
+    decides IoU, and the overlap of every shift is one correlation of the two masks."""
+    radius = int(round(fit.settings.register_px))
+    x0, y0, x1, y1 = box
+    if radius <= 0 or model_mask is None or not model_mask.any():
+        return None
+    subject = fit.field.mask.astype(np.float32)
+    padded = cv2.copyMakeBorder(subject, radius, radius, radius, radius, cv2.BORDER_CONSTANT, value=0)
+    h, w = subject.shape
+    # the search window in padded coordinates: the model's box moved by up to `radius`
+    window = padded[y0:y1 + 2 * radius, x0:x1 + 2 * radius]
+    template = model_mask.astype(np.float32)
+    if window.shape[0] < template.shape[0] or window.shape[1] < template.shape[1]:
+        return None
+    overlap = cv2.matchTemplate(window, template, cv2.TM_CCORR)
+    area_model, area_subject = float(template.sum()), float(fit.field.area)
+    iou = overlap / np.maximum(area_model + area_subject - overlap, 1.0)
+    best = np.unravel_index(int(np.argmax(iou)), iou.shape)
+    still = iou[radius, radius] if iou.shape[0] > radius and iou.shape[1] > radius else 0.0
+    if iou[best] - still < fit.settings.register_gain:
+        return None
+    return float(best[1] - radius), float(best[0] - radius)
+
+
+def _pin_arrays(pins, scale):
+    """(bones, tail flags, targets in working pixels) from Pin-like records (.bone, .end 'head'
+    or 'tail', .x, .y image pixels), or None without pins."""
+    pins = list(pins or ())
+    if not pins:
+        return None
+    bones = np.array([int(p.bone) for p in pins], np.int64)
+    tails = np.array([p.end == "tail" for p in pins], np.float64)
+    targets = np.array([(p.x, p.y) for p in pins], np.float64) * scale
+    return bones, tails, targets
 
 
 def _in_plane_angles(world, lengths, axes):
@@ -395,22 +481,31 @@ def start_tracking(model, basis, mask, P, subject_frame, settings=SilhouetteTrac
     return SilhouetteState(np.array(basis, np.float64), np.zeros(fit.freedoms.size))
 
 
-def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrackerSettings(), boxes=None):
+def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrackerSettings(), boxes=None,
+                pins=None):
     """One frame: predict from the last frame's motion, fit, test leg swaps, score.
 
     model: TrackerModel; previous: the state of frame f-1 (a SilhouetteState; the paper tracker's
     state is accepted too and predicts no motion); mask: (H, W) bool; P: 3x4 or FrameCamera;
-    subject_frame: 4x4 or SubjectFrame; boxes: unused (the fit needs no artist selections).
+    subject_frame: 4x4 or SubjectFrame; boxes: unused (the fit needs no artist selections);
+    pins: core.fit.Pin records, bone ends the artist placed at pixels on this frame (soft).
     """
     settings = _own(settings)
-    fit = _FrameFit(model, mask, P, subject_frame, settings)
+    fit = _FrameFit(model, mask, P, subject_frame, settings, pins)
     basis = np.array(previous.basis, np.float64)
     world = fit.world_of(basis)
     velocity = getattr(previous, "velocity", None)
     if velocity is None or len(velocity) != fit.freedoms.size:
         velocity = np.zeros(fit.freedoms.size)
     prediction = settings.velocity_share * velocity
-    start_basis, start_world, prediction = fit.step_with_limits(basis, world, prediction, basis)
+    start_basis, start_world, prediction = fit.step_with_limits(basis, world, prediction, LimitTest(model, basis))
+    if settings.register_px > 0 and fit.freedoms.translate:
+        shift = registration_shift(fit, *fit.model_mask(start_world))
+        if shift is not None:
+            fit.counts["registered"] = 1
+            jump = fit.shift_increment(start_world, shift)
+            start_basis, start_world = apply_increment(model, start_basis, start_world, fit.freedoms, jump, fit.axes)
+            prediction = prediction + jump
     best, total = fit.solve(start_basis, start_world, settings.iterations)
     motion = prediction + total
     swapped, ambiguity = [], 0.0
@@ -422,7 +517,7 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
             delta = swapped_increment(model, best.world, fit.freedoms, fit.axes, pair)
             if not delta.any():
                 continue
-            b, w, delta = fit.step_with_limits(best.basis, best.world, delta, best.basis)
+            b, w, delta = fit.step_with_limits(best.basis, best.world, delta, LimitTest(model, best.basis))
             other, other_total = fit.solve(b, w, settings.swap_iterations, final_outline=False)
             base = max(best.cost, 1e-12)
             closeness = 1.0 - min(abs(other.cost - best.cost) / (settings.swap_margin * base), 1.0)
