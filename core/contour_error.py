@@ -25,6 +25,7 @@ import numpy as np
 from .silhouette import fill_holes, outer_outline
 
 POSITIVE, NEGATIVE = 0, 1
+STRETCH_PX = 1.5   # the ray search looks at its samples in stretches of 2 * STRETCH_PX pixels
 COMPONENT_BITS = np.left_shift(1, np.arange(7)).astype(np.uint8)
 
 
@@ -62,10 +63,31 @@ class SubjectContour:
         if self.padded_filled is None:
             self.padded_filled = np.pad(self.filled, self.pad).ravel()
             self.padded_bits = np.pad(self.bits_map, self.pad).ravel()
+        self._near = {}
 
     @property
     def stride(self):
         return self.filled.shape[1] + 2 * self.pad
+
+    def near_bits(self, radius):
+        """Flat padded uint8: bit k set where some pixel within `radius` (centre to centre) could be
+        the inside pixel of a crossing that counts for component k (filled, next to an unfilled
+        pixel, its nearest outline pixel carrying k). Cached per radius."""
+        if radius not in self._near:
+            shape = (self.filled.shape[0] + 2 * self.pad, self.stride)
+            filled = self.padded_filled.reshape(shape)
+            bits = self.padded_bits.reshape(shape)
+            border = filled & cv2.dilate((~filled).view(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+            reach = int(np.floor(radius))
+            offsets = np.arange(-reach, reach + 1)
+            kernel = (offsets[:, None] ** 2 + offsets[None] ** 2 <= radius * radius).astype(np.uint8)
+            near = np.zeros(shape, np.uint8)
+            for bit in COMPONENT_BITS:
+                seeds = border & ((bits & bit) != 0)
+                if seeds.any():
+                    near |= cv2.dilate(seeds.view(np.uint8), kernel) * bit
+            self._near[radius] = near.ravel()
+        return self._near[radius]
 
 
 def component_bits_map(outline, bits, shape):
@@ -157,54 +179,81 @@ def sides(points, j1, j2):
 def ray_differences(points, o, component_bits, subject, *, ray_search=40.0, ray_step=0.5):
     """d = |so| - |co| for every point (n,) and whether the ray met the component's contour.
 
-    component_bits (n,): the bit of each point's component."""
+    component_bits (n,): the bit of each point's component. The ray is sampled every `ray_step`
+    from c, up to `ray_search` each way. Only stretches of it that pass near a crossing that could
+    count (`SubjectContour.near_bits`) are sampled finely; the answer is the same as sampling it
+    all (every change of the mask value between two samples lies in such a stretch)."""
     n = len(points)
-    ray = points - o
-    reach = np.sqrt((ray * ray).sum(axis=1))
-    usable = reach > 1e-9
-    direction = ray / np.where(usable, reach, 1.0)[:, None]
-    steps = int(np.ceil(ray_search / ray_step))
-    t = ray_step * np.arange(-steps, steps + 1)
-    pad, stride = subject.pad, subject.stride
-    height, width = subject.filled.shape
-    # a point farther than the search from the image cannot reach it: its rays stay outside
-    reach_image = ((points[:, 0] > -ray_search - 1) & (points[:, 0] < width + ray_search + 1)
-                   & (points[:, 1] > -ray_search - 1) & (points[:, 1] < height + ray_search + 1))
-    usable &= reach_image
-    start = np.where(reach_image[:, None], points, 0.0)
-    if pad < 2 * ray_search + 3:
-        raise ValueError("the subject's padding is too small for this ray search")
-    ix = np.floor(start[:, 0, None] + t * direction[:, 0, None]).astype(np.int64)
-    iy = np.floor(start[:, 1, None] + t * direction[:, 1, None]).astype(np.int64)
-    flat = (iy + pad) * stride + (ix + pad)
-    value = subject.padded_filled[flat]
-    change = value[:, 1:] != value[:, :-1]
-    rows, k = np.nonzero(change)
-    # the inside sample of each change carries the component bits of the nearest outline pixel
-    inside = np.where(value[rows, k], flat[rows, k], flat[rows, k + 1])
-    ours = (subject.padded_bits[inside] & component_bits[rows]) != 0
-    middle = t[k] + 0.5 * ray_step
-    ours &= (middle > -reach[rows]) & usable[rows]
-    rows, k = rows[ours], k[ours]
     found = np.zeros(n, bool)
     d = np.zeros(n)
+    ray = points - o
+    reach = np.sqrt((ray * ray).sum(axis=1))
+    pad, stride = subject.pad, subject.stride
+    height, width = subject.filled.shape
+    if pad < 2 * ray_search + 3:
+        raise ValueError("the subject's padding is too small for this ray search")
+    # a point farther than the search from the image cannot reach it: its rays stay outside
+    usable = ((reach > 1e-9) & (points[:, 0] > -ray_search - 1) & (points[:, 0] < width + ray_search + 1)
+              & (points[:, 1] > -ray_search - 1) & (points[:, 1] < height + ray_search + 1))
+    index = np.flatnonzero(usable)
+    if not len(index):
+        return d, found
+    c, reach, bits = points[index], reach[index], component_bits[index]
+    direction = ray[index] / reach[:, None]
+    steps = int(np.ceil(ray_search / ray_step))
+    # stretches of 2 half + 1 samples (2 * half pairs) around every (2 half)-th sample; a stretch
+    # holds a counting change only if its middle sample's pixel centre is within half * ray_step
+    # + sqrt(2) of that change's inside pixel centre
+    half = max(1, int(round(STRETCH_PX / ray_step)))
+    centre = 2 * half * np.arange(-((steps + half) // (2 * half)), (steps + half) // (2 * half) + 1)
+    near = subject.near_bits(half * ray_step + np.sqrt(2.0) + 1e-6)
+
+    def pixel(rows, sample, axis):
+        """floor(c + t direction) of the samples, as floats (whole numbers)."""
+        position = (ray_step * sample) * direction[rows, axis, None]
+        position += c[rows, axis, None]
+        return np.floor(position, out=position)
+
+    def flat(rows, sample):
+        index = pixel(rows, sample, 1)
+        index *= stride
+        index += pixel(rows, sample, 0)
+        index += pad * stride + pad
+        return index.astype(np.int64)
+
+    coarse = flat(slice(None), np.clip(centre, -steps, steps)[None])
+    rows, stretch = np.nonzero(near[coarse] & bits[:, None])
     if not len(rows):
         return d, found
-    order = np.lexsort((np.abs(t[k] + 0.5 * ray_step), rows))
-    rows, k = rows[order], k[order]
-    first = np.r_[True, rows[1:] != rows[:-1]]
-    rows, k = rows[first], k[first]
+    pair = centre[stretch, None] + np.arange(-half, half)                   # first sample of each pair
+    samples = flat(rows, np.clip(np.concatenate([pair, pair[:, -1:] + 1], axis=1), -steps, steps))
+    value = subject.padded_filled[samples]
+    change = (value[:, 1:] != value[:, :-1]) & (pair >= -steps) & (pair < steps)
+    which, k = np.nonzero(change)
+    # the inside sample of each change carries the component bits of the nearest outline pixel
+    inside = np.where(value[which, k], samples[which, k], samples[which, k + 1])
+    middle = ray_step * pair[which, k] + 0.5 * ray_step
+    ours = ((subject.padded_bits[inside] & bits[rows[which]]) != 0) & (middle > -reach[rows[which]])
+    which, k, middle = which[ours], k[ours], middle[ours]
+    if not len(which):
+        return d, found
+    order = np.lexsort((np.abs(middle), rows[which]))
+    which, k = which[order], k[order]
+    first = np.r_[True, rows[which[1:]] != rows[which[:-1]]]
+    which, k = which[first], k[first]
+    row = rows[which]
     # place the crossing where the ray leaves the pixel of the sample before the change
-    px, py = ix[rows, k], iy[rows, k]
-    dx, dy = direction[rows, 0], direction[rows, 1]
-    cx, cy = points[rows, 0], points[rows, 1]
+    before = pair[which, k][:, None]
+    px, py = pixel(row, before, 0)[:, 0], pixel(row, before, 1)[:, 0]
+    dx, dy = direction[row, 0], direction[row, 1]
+    cx, cy = c[row, 0], c[row, 1]
     safe_x, safe_y = np.where(dx != 0, dx, 1.0), np.where(dy != 0, dy, 1.0)
     exit_x = np.where(dx > 0, (px + 1 - cx) / safe_x, np.where(dx < 0, (px - cx) / safe_x, np.inf))
     exit_y = np.where(dy > 0, (py + 1 - cy) / safe_y, np.where(dy < 0, (py - cy) / safe_y, np.inf))
     crossing = np.minimum(exit_x, exit_y)
-    good = crossing > -reach[rows]
-    d[rows[good]] = crossing[good]
-    found[rows[good]] = True
+    good = crossing > -reach[row]
+    d[index[row[good]]] = crossing[good]
+    found[index[row[good]]] = True
     return d, found
 
 

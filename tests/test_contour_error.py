@@ -155,3 +155,66 @@ def test_too_few_intersections_make_e_invalid(invalid_count):
     errors = bone_errors(bones, np.zeros(invalid_count, np.int64), np.ones(invalid_count), np.ones(invalid_count, bool),
                          bone_count=1, min_intersections=3)
     assert not errors.valid.any()
+
+
+def _marched_every_sample(points, o, component_bits, subject, ray_search, ray_step):
+    """The ray search by its definition: every sample of the ray from c, ray_step apart, up to
+    ray_search each way; the change of mask value nearest c whose inside sample's outline pixel
+    carries the component and which lies beyond o; placed where the ray leaves the pixel before it."""
+    filled = np.pad(subject.filled, 1)
+    d, found = np.zeros(len(points)), np.zeros(len(points), bool)
+    steps = int(np.ceil(ray_search / ray_step))
+    for i, (c, foot, bit) in enumerate(zip(points, o, component_bits)):
+        reach = np.hypot(*(c - foot))
+        if reach <= 1e-9:
+            continue
+        direction = (c - foot) / reach
+        best = None
+        for m in range(-steps, steps):
+            a = np.floor(c + ray_step * m * direction).astype(int)
+            b = np.floor(c + ray_step * (m + 1) * direction).astype(int)
+            inside_a = 0 <= a[0] < filled.shape[1] - 2 and 0 <= a[1] < filled.shape[0] - 2 and filled[a[1] + 1, a[0] + 1]
+            inside_b = 0 <= b[0] < filled.shape[1] - 2 and 0 <= b[1] < filled.shape[0] - 2 and filled[b[1] + 1, b[0] + 1]
+            if inside_a == inside_b:
+                continue
+            x, y = a if inside_a else b
+            middle = ray_step * m + 0.5 * ray_step
+            if not subject.bits_map[y, x] & bit or middle <= -reach:
+                continue
+            if best is None or abs(middle) < abs(best[0]):
+                best = (middle, a)
+        if best is None:
+            continue
+        exits = [((best[1][axis] + (direction[axis] > 0)) - c[axis]) / direction[axis]
+                 for axis in (0, 1) if direction[axis] != 0]
+        if min(exits) > -reach:
+            d[i], found[i] = min(exits), True
+    return d, found
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ray_search_finds_what_marching_every_sample_finds(seed):
+    """The search samples only stretches of the ray near a crossing that could count; on blobby,
+    noisy masks split into components it gives exactly the every-sample answer."""
+    import cv2
+    rng = np.random.default_rng(seed)
+    mask = np.zeros((70, 110), np.uint8)
+    for _ in range(4):
+        cv2.ellipse(mask, (int(rng.integers(0, 110)), int(rng.integers(0, 70))), (int(rng.integers(3, 30)),
+                    int(rng.integers(3, 20))), float(rng.uniform(0, 180)), 0, 360, 1, -1)
+    mask = mask.astype(bool) ^ (rng.random(mask.shape) < 0.03 * (seed % 2))
+    model = rng.uniform(0, (110, 70), (20, 2))
+    subject = subject_contour(mask, model, rng.integers(0, 7, 20), pad=40)
+    # points near the outline, most of them looking for the component of the outline there
+    near = rng.integers(0, len(subject.outline), 150)
+    points = subject.outline[near] + rng.uniform(-8, 8, (150, 2))
+    points[:20] = rng.uniform(-20, (130, 90), (20, 2))
+    angle = rng.uniform(0, 2 * np.pi, 150) if seed < 2 else rng.integers(0, 8, 150) * np.pi / 4
+    o = points - rng.uniform(0.5, 25, 150)[:, None] * np.c_[np.cos(angle), np.sin(angle)]
+    bits = np.where(rng.random(150) < 0.8, subject.outline_bits[near], COMPONENT_BITS[rng.integers(0, 7, 150)])
+    ray_step = (0.5, 0.3)[seed % 2]
+    d, found = ray_differences(points, o, bits, subject, ray_search=18.0, ray_step=ray_step)
+    expected_d, expected_found = _marched_every_sample(points, o, bits, subject, 18.0, ray_step)
+    assert 30 < found.sum() < 150
+    assert np.array_equal(found, expected_found)
+    assert np.allclose(d, expected_d, atol=1e-9)
