@@ -106,17 +106,27 @@ class _FrameFit:
             raise InputError("the subject mask is empty")
         frame = _matrix(subject_frame)
         self.axes = frame[:3, :3] / np.linalg.norm(frame[:3, :3], axis=0)
+        # rotating by a about subject z through h moves p by sin(a) z x (p - h) + (1 - cos(a)) z x (z x (p - h)):
+        # in the image (homogeneous) those two terms are (p - h) @ self.spin.T
+        z = self.axes[:, 2]
+        cross = np.array([[0.0, -z[2], z[1]], [z[2], 0.0, -z[0]], [-z[1], z[0], 0.0]])
+        self.spin = np.concatenate([self.P[:, :3] @ cross, self.P[:, :3] @ cross @ cross])   # (6, 3)
         self.state = PoseState(model, basis)
         self.previous = previous_errors
         count = len(model.skeleton)
         self.total_rotation = np.zeros(count)
         self.translation = np.zeros(2)
         self.dirty = np.ones(count, bool)
-        self.counts = {"evaluations": 0, "refreshes": 0, "rotation_steps": 0, "translation_steps": 0}
+        self.counts = {"evaluations": 0, "batches": 0, "refreshes": 0, "rotation_steps": 0, "translation_steps": 0}
         self.step = np.radians(settings.rotation_step_deg)
         self.max_rotation = np.radians(settings.max_rotation_deg)
         locked = model.skeleton.locked.astype(bool)
         self.rotatable = (model.components >= 0) & ~locked
+        skeleton = model.skeleton
+        self.limited = ~skeleton.free_axes.all(axis=1) | np.isfinite(skeleton.limits).any(axis=(1, 2))
+        self.pose_version = 0      # changes with every kept move; caches of pose-only values key on it
+        self.costs = {}
+        self.prepared = {}         # bone -> its points' image geometry, E and first step at the current pose
         self.subject = None
         self.refresh()
         self.subject = subject_contour(self.mask, self.contour_xy, model.components[self.point_bone],
@@ -144,9 +154,15 @@ class _FrameFit:
         self.contour_xy = contour.xy[keep][order]
         ends = model.edges[edge]                                      # (n, 2)
         self.point_joints = model.skin.joints[ends]                   # (n, 2, K)
-        self.point_weights = model.weights[ends]                      # (n, 2, K)
+        weights = model.weights[ends]                                 # (n, 2, K)
+        # the share of each weight that moves when the point's own bone rotates (its subtree's joints)
+        moving = weights * model.subtree[self.point_bone[:, None, None], self.point_joints]
+        self.point_weights = np.stack([weights, moving])              # (2, n, 2, K)
+        t = self.point_t
+        self.point_moving = moving.sum(axis=2)[:, 0] * (1 - t) + moving.sum(axis=2)[:, 1] * t
         rest = model.rest_vertices[ends]
         self.point_rest = np.concatenate([rest, np.ones(rest.shape[:2] + (1,))], axis=2)
+        self.point_bits = COMPONENT_BITS[model.components[self.point_bone]]
         self.starts = np.searchsorted(self.point_bone, np.arange(len(model.skeleton) + 1))
         self.model_mask, self.model_box = contour.mask, contour.box
         torso = np.flatnonzero(model.components == TORSO)
@@ -154,6 +170,8 @@ class _FrameFit:
         self.torso_points = np.concatenate([np.arange(self.starts[b], self.starts[b + 1]) for b in torso]) \
             if len(torso) else np.zeros(0, np.int64)
         self.dirty[:] = True
+        self.prepared.clear()
+        self.costs.clear()
         self.counts["refreshes"] += 1
 
     def _skinned(self, vertices):
@@ -164,94 +182,217 @@ class _FrameFit:
     def points_of(self, bone):
         return slice(self.starts[bone], self.starts[bone + 1])
 
-    def evaluate(self, points):
-        """E_p, E_n of the bones owning `points` (a slice or index array), at the current pose."""
-        self.counts["evaluations"] += 1
-        settings, model = self.settings, self.model
-        bones = self.point_bone[points]
-        count = len(model.skeleton)
-        if not len(bones):
-            return ContourErrors.empty(count)
-        skinning = self.state.skinning_matrices()
-        ends = np.einsum("nek,nekij,nej->nei", self.point_weights[points],
-                         skinning[self.point_joints[points], :3, :], self.point_rest[points])
+    def _image_points(self, points, moving=False):
+        """Homogeneous image positions (n, 3) of contour points at the current pose and, with
+        `moving`, the two image-space terms (n, 6) of rotating each point's own bone (see spin)."""
+        skinning = self.state.skinning_matrices()[:, :3, :]
+        weights = self.point_weights[:, points] if moving else self.point_weights[0, points]
+        ends = np.einsum("...nek,nekij,nej->...nei", weights, skinning[self.point_joints[points]],
+                         self.point_rest[points])
         t = self.point_t[points, None]
-        homogeneous = (ends[:, 0] * (1 - t) + ends[:, 1] * t) @ self.P[:, :3].T + self.P[:, 3]
-        c = homogeneous[:, :2] / homogeneous[:, 2:]
-        heads, tails = self._joints_2d()
-        child = model.fallback_child[bones]
-        o = feet(c, heads[bones], tails[bones], heads[child], tails[child], child >= 0)
-        side = sides(c, heads[bones], tails[bones])
-        d, found = ray_differences(c, o, COMPONENT_BITS[model.components[bones]], self.subject,
-                                   ray_search=settings.ray_search_px, ray_step=settings.ray_step_px)
-        return bone_errors(bones, side, d, found, count, settings.min_intersections)
+        x = ends[..., 0, :] * (1 - t) + ends[..., 1, :] * t
+        if not moving:
+            return x @ self.P[:, :3].T + self.P[:, 3], None
+        heads = self.state.world[self.point_bone[points], :3, 3]
+        arm = x[1] - self.point_moving[points, None] * heads
+        return x[0] @ self.P[:, :3].T + self.P[:, 3], arm @ self.spin.T
 
-    def _joints_2d(self):
+    def _joints(self):
+        """World heads and tails (2J, 3) at the current pose."""
         world = self.state.world
         heads = world[:, :3, 3]
-        tails = heads + world[:, :3, 1] * self.model.skeleton.lengths[:, None]
-        pixels, _ = project(self.P, np.concatenate([heads, tails]))
-        count = len(heads)
-        return pixels[:count], pixels[count:]
+        return np.concatenate([heads, heads + world[:, :3, 1] * self.model.skeleton.lengths[:, None]])
+
+    def _errors(self, h, bones, candidate, joints_h, count):
+        """E per candidate pose and bone: (count * J, 2) rows. h (n, 3): homogeneous image points of
+        the points' bones (n,) in candidate (n,); joints_h (count, 2J, 3): homogeneous heads, tails."""
+        self.counts["evaluations"] += count
+        self.counts["batches"] += 1
+        model, settings = self.model, self.settings
+        bone_count = len(model.skeleton)
+        c = h[:, :2] / h[:, 2:]
+        joints = joints_h[..., :2] / joints_h[..., 2:]
+        heads, tails = joints[:, :bone_count], joints[:, bone_count:]
+        child = model.fallback_child[bones]
+        j1, j2 = heads[candidate, bones], tails[candidate, bones]
+        o = feet(c, j1, j2, heads[candidate, child], tails[candidate, child], child >= 0)
+        side = sides(c, j1, j2)
+        d, found = ray_differences(c, o, COMPONENT_BITS[model.components[bones]], self.subject,
+                                   ray_search=settings.ray_search_px, ray_step=settings.ray_step_px)
+        errors = bone_errors(candidate * bone_count + bones, side, d, found, count * bone_count,
+                             settings.min_intersections)
+        return [ContourErrors(*(a.reshape(count, bone_count, 2)[i] for a in (errors.e, errors.ed, errors.count,
+                                                                            errors.valid)))
+                for i in range(count)]
+
+    def _shifted_errors(self, points, shifts):
+        """E of the bones owning `points` with the whole model moved by each world offset (C, 3)."""
+        shifts = np.asarray(shifts, np.float64).reshape(-1, 3)
+        count = len(shifts)
+        if not len(self.point_bone[points]):
+            return [ContourErrors.empty(len(self.model.skeleton)) for _ in range(count)]
+        h, _ = self._image_points(points)
+        image_shift = shifts @ self.P[:, :3].T                                    # (C, 3)
+        weight = self.point_weights[0, points].sum(axis=2)                        # skin weight sums (n, 2)
+        t = self.point_t[points]
+        weight = weight[:, 0] * (1 - t) + weight[:, 1] * t
+        moved = (h[None] + weight[None, :, None] * image_shift[:, None]).reshape(-1, 3)
+        joints = self._joints() @ self.P[:, :3].T + self.P[:, 3]
+        joints = joints[None] + image_shift[:, None]
+        bones = np.tile(self.point_bone[points], count)
+        return self._errors(moved, bones, np.repeat(np.arange(count), len(h)), joints, count)
+
+    def evaluate(self, points):
+        """E_p, E_n of the bones owning `points` (a slice or index array), at the current pose."""
+        return self._shifted_errors(points, np.zeros(3))[0]
 
     def all_errors(self):
         return self.evaluate(slice(0, len(self.point_bone)))
 
     # --- Algorithm 1 and 2: rotation ----------------------------------------------------------
 
-    def _axis_sign(self, bone):
-        """+1 when a positive rotation about subject z moves the bone's tail to the right of
-        j1 -> j2 in the image, -1 when to the left, 0 when the bone is seen end-on."""
+    def _rotated_errors(self, bones, angles):
+        """E of each candidate: bones[i] turned by angles[i] about subject z through its head from
+        the prepared pose, everything else as it is (the bones' inputs are unchanged since)."""
+        bones = np.asarray(bones, np.int64)
+        angles = np.asarray(angles, np.float64)
+        parts = [self.prepared[b]["image"] for b in bones]
+        sizes = np.array([len(p[0]) for p in parts])
+        candidate = np.repeat(np.arange(len(bones)), sizes)
+        h = np.concatenate([p[0] for p in parts])
+        spin = np.concatenate([p[1] for p in parts])
+        sine, versine = np.sin(angles), 1 - np.cos(angles)
+        h = h + sine[candidate, None] * spin[:, :3] + versine[candidate, None] * spin[:, 3:]
+        world = self._joints()
+        heads = self.state.world[bones, :3, 3]
+        arms = (world[None] - heads[:, None]) @ self.spin.T                      # (C, 2J, 6)
+        moves = np.tile(self.model.subtree[bones], 2)[..., None]                 # (C, 2J, 1)
+        joints = (world @ self.P[:, :3].T + self.P[:, 3])[None] \
+            + moves * (sine[:, None, None] * arms[..., :3] + versine[:, None, None] * arms[..., 3:])
+        return self._errors(h, np.repeat(bones, sizes), candidate, joints, len(bones))
+
+    def _axis_signs(self, bone, angles):
+        """For the bone turned by each angle about subject z: +1 when a further positive turn moves
+        its tail to the right of j1 -> j2 in the image, -1 when to the left, 0 when seen end-on."""
         world = self.state.world[bone]
         head = world[:3, 3]
-        axis = world[:3, 1] * self.model.skeleton.lengths[bone]
+        arm = world[:3, 1] * self.model.skeleton.lengths[bone]
         z = self.axes[:, 2]
-        velocity_3d = np.array([z[1] * axis[2] - z[2] * axis[1], z[2] * axis[0] - z[0] * axis[2],
-                                z[0] * axis[1] - z[1] * axis[0]])
+        angles = np.asarray(angles, np.float64)[:, None]
+        zxa = np.cross(z, arm)
+        axis = arm + np.sin(angles) * zxa + (1 - np.cos(angles)) * np.cross(z, zxa)    # (k, 3)
+        velocity_3d = np.cross(z, axis)
         P = self.P
         h = P[:, :3] @ head + P[:, 3]
-        tail = P[:, :3] @ axis + h
-        rate = P[:, :3] @ velocity_3d
-        velocity = (rate[:2] * tail[2] - tail[:2] * rate[2]) / tail[2] ** 2
-        direction = tail[:2] / tail[2] - h[:2] / h[2]
-        dot = velocity[1] * direction[0] - velocity[0] * direction[1]   # velocity . (-dy, dx)
-        scale = np.hypot(*velocity) * np.hypot(*direction)
-        return 0 if scale == 0 or abs(dot) < 1e-6 * scale else (1 if dot > 0 else -1)
+        tail = axis @ P[:, :3].T + h
+        rate = velocity_3d @ P[:, :3].T
+        velocity = (rate[:, :2] * tail[:, 2:] - tail[:, :2] * rate[:, 2:]) / tail[:, 2:] ** 2
+        direction = tail[:, :2] / tail[:, 2:] - h[:2] / h[2]
+        dot = velocity[:, 1] * direction[:, 0] - velocity[:, 0] * direction[:, 1]   # velocity . (-dy, dx)
+        scale = np.hypot(velocity[:, 0], velocity[:, 1]) * np.hypot(direction[:, 0], direction[:, 1])
+        return np.where((scale == 0) | (np.abs(dot) < 1e-6 * scale), 0, np.sign(dot)).astype(int)
 
-    def step_bone(self, bone, errors=None):
+    def _next_angle(self, bone, errors, side, sign, total):
+        """Algorithm 2's next step for the side, 0 when none may be taken (no side, seen end-on,
+        or the bone's total for the frame `total` would pass the maximum)."""
+        if side is None or sign == 0:
+            return 0.0
+        angle = rotation_direction(side, errors.e[bone, side], self.previous.e[bone, side]) * sign * self.step
+        return 0.0 if abs(total + angle) > self.max_rotation + 1e-12 else angle
+
+    def _prepare_images(self, bones):
+        """The image geometry of the bones' points at the current pose, one batch for all."""
+        points = np.concatenate([np.arange(self.starts[b], self.starts[b + 1]) for b in bones])
+        h, spin = self._image_points(points, moving=True)
+        offset = 0
+        for bone in bones:
+            size = self.starts[bone + 1] - self.starts[bone]
+            self.prepared[bone] = {"image": (h[offset:offset + size], spin[offset:offset + size])}
+            offset += size
+
+    def prepare(self, bones):
+        """For each bone, at the current pose: its points' image geometry, its E, the side and first
+        step Algorithms 1-2 pick, and the E after that step (two batched evaluations for all)."""
+        bones = [b for b in bones if b not in self.prepared]
+        if not bones:
+            return
+        self._prepare_images(bones)
+        for bone, errors in zip(bones, self._rotated_errors(bones, np.zeros(len(bones)))):
+            side = choose_side(errors, self.previous, bone)
+            sign = self._axis_signs(bone, [0.0])[0] if side is not None else 0
+            self.prepared[bone].update(errors=errors, side=side,
+                                       angle=self._next_angle(bone, errors, side, sign, self.total_rotation[bone]))
+        stepping = [b for b in bones if self.prepared[b]["angle"] != 0]
+        if stepping:
+            firsts = self._rotated_errors(stepping, [self.prepared[b]["angle"] for b in stepping])
+            for bone, errors in zip(stepping, firsts):
+                self.prepared[bone]["first"] = errors
+
+    def step_bone(self, bone):
         """Algorithm 1's inner loop for one bone; True when at least one step was kept.
-        `errors`: the bone's current E if already known."""
+
+        The steps are judged in runs: a run turns the bone k = 1, 2, ... steps the same way from
+        one pose, with all its E after the first step evaluated in one batch, and walks them
+        exactly as one step at a time would (reduction, side, Algorithm 2's direction and the
+        axis sign rechecked after every step); a run ends where the direction would turn."""
         previous, weight = self.previous, self.settings.previous_weight
-        points = self.points_of(bone)
-        if errors is None:
-            errors = self.evaluate(points)
+        self.prepare([bone])
+        entry = self.prepared[bone]
+        errors, side, angle = entry["errors"], entry["side"], entry["angle"]
         # the side is picked once per loop: re-picking it every step lets the two sides take
         # turns undoing each other's step, each one "reducing" its own ||D||, forever
-        side = choose_side(errors, previous, bone)
-        kept = 0
-        while side is not None:
-            sign = self._axis_sign(bone)
-            if sign == 0:
+        kept, stop = 0, False
+        while not stop and side is not None and angle != 0:
+            totals = [self.total_rotation[bone]]   # the bone's total after k steps, summed as they are taken
+            while abs(totals[-1] + angle) <= self.max_rotation + 1e-12:
+                totals.append(totals[-1] + angle)
+            allowed = len(totals) - 1
+            run, after = 0, [self.prepared[bone]["first"]]
+            stop = True
+            for k in range(1, allowed + 1):
+                if k == 2:
+                    after += self._rotated_errors([bone] * (allowed - 1), angle * np.arange(2, allowed + 1))
+                judged = self._reduced(errors, after[k - 1], bone, side, weight)
+                if judged is None:
+                    break
+                side, errors, run = judged, after[k - 1], k
+                next_angle = self._next_angle(bone, errors, side, self._axis_signs(bone, [k * angle])[0], totals[k])
+                if next_angle != angle:
+                    stop = next_angle == 0
+                    break
+            if not run:
                 break
-            angle = rotation_direction(side, errors.e[bone, side], previous.e[bone, side]) * sign * self.step
-            if abs(self.total_rotation[bone] + angle) > self.max_rotation + 1e-12:
+            applied = self._apply(bone, angle, run)
+            kept += applied
+            if applied < run:
                 break
-            undo = self.state.rotate(bone, self.axes[:, 2], angle)
-            if undo is None:  # a joint limit
-                break
-            after = self.evaluate(points)
-            judged = self._reduced(errors, after, bone, side, weight)
-            if judged is None:
-                self.state.restore(undo)
-                break
-            side, errors = judged, after
-            self.total_rotation[bone] += angle
-            kept += 1
+            if not stop:   # Algorithm 2 turned the direction: a new run from here
+                angle = next_angle
+                self._prepare_images([bone])
+                self.prepared[bone]["first"] = self._rotated_errors([bone], [angle])[0]
+        self.prepared.pop(bone, None)
         self.counts["rotation_steps"] += kept
         if kept:
             self.dirty |= self.model.affected[bone]
         self.dirty[bone] = False
         return kept > 0
+
+    def _apply(self, bone, angle, steps):
+        """Turn the bone `steps` steps of `angle`; a bone with joint limits goes one step at a
+        time and stops before a step that breaks one. Returns the steps taken."""
+        taken = 0
+        if self.limited[bone]:
+            while taken < steps and self.state.rotate(bone, self.axes[:, 2], angle) is not None:
+                taken += 1
+        elif self.state.rotate(bone, self.axes[:, 2], angle * steps) is not None:
+            taken = steps
+        for _ in range(taken):
+            self.total_rotation[bone] += angle
+        if taken:
+            self.pose_version += 1
+            for other in np.flatnonzero(self.model.affected[bone]):
+                self.prepared.pop(other, None)
+        return taken
 
     def _reduced(self, before, after, bone, side, weight):
         """The side whose ||D(E)|| the step reduced: the chosen one, or the other one if the
@@ -267,6 +408,9 @@ class _FrameFit:
                 return candidate if new < old else None
         return None
 
+    def _tried(self, bone):
+        return self.dirty[bone] and self.starts[bone + 1] > self.starts[bone]
+
     def rotate_component(self, component):
         """Algorithm 1: bones root-most first, passes until no bone rotated."""
         model = self.model
@@ -275,22 +419,17 @@ class _FrameFit:
         for pass_index in range(self.settings.max_passes):
             if pass_index and self.settings.refresh == "pass":
                 self.refresh()
-            tried = [b for b in bones if self.dirty[b] and self.starts[b + 1] > self.starts[b]]
-            if not tried:
+            if not any(self._tried(b) for b in bones):
                 break
-            # one batched evaluation gives every tried bone its starting E (per-point work and
-            # per-bone sums are the same as one bone at a time); a bone moved since is re-evaluated
-            batch = self.evaluate(np.concatenate([np.arange(self.starts[b], self.starts[b + 1]) for b in tried]))
-            fresh = np.zeros(len(model.skeleton), bool)
-            fresh[tried] = True
             rotated = False
-            for bone in bones:
-                if not (self.dirty[bone] and self.starts[bone + 1] > self.starts[bone]):
+            for index, bone in enumerate(bones):
+                if not self._tried(bone):
                     continue
-                moved = self.step_bone(bone, batch if fresh[bone] else None)
-                if moved:
-                    fresh &= ~model.affected[bone]
-                rotated |= moved
+                if bone not in self.prepared:
+                    # with it, the later bones still to try: a bone that moves before one of them
+                    # is reached drops the ones it affects, so what is used is never stale
+                    self.prepare([b for b in bones[index:] if self._tried(b)])
+                rotated |= self.step_bone(bone)
             if not rotated:
                 break
 
@@ -324,23 +463,38 @@ class _FrameFit:
         x0, y0, x1, y1 = box
         return int(np.count_nonzero(covered & ~padded[y0:y1, x0:x1]))
 
-    def torso_cost(self):
-        errors = self.evaluate(self.torso_points)
+    def non_overlay_moved(self, offsets):
+        """non_overlay with the model moved by each world offset."""
+        values = []
+        for offset in offsets:
+            undo = self.state.translate(offset)
+            values.append(self.non_overlay())
+            self.state.restore(undo)
+        return values
+
+    def _torso_cost(self, errors):
         return torso_error(errors, self.previous, self.torso, self.settings.previous_weight,
                            self.settings.invalid_penalty_px)
 
-    def translation_step(self, axis, cost):
-        """Try one step each way along subject `axis`; keep the better if it lowers `cost`."""
+    def torso_cost(self):
+        """T(E) at the current pose (kept until the pose or the model outline changes)."""
+        if self.pose_version not in self.costs:
+            self.costs[self.pose_version] = self._torso_cost(self.evaluate(self.torso_points))
+        return self.costs[self.pose_version]
+
+    def torso_cost_moved(self, offsets):
+        """T(E) with the model moved by each world offset, in one batch."""
+        return [self._torso_cost(errors) for errors in self._shifted_errors(self.torso_points, offsets)]
+
+    def translation_step(self, axis, here, moved):
+        """Try one step each way along subject `axis`; keep the better if it lowers the cost `here`.
+        moved(offsets): the cost with the model moved by each world offset."""
         step_px = self.settings.translation_step_px
         limit = self.settings.max_translation_px
-        here = cost()
+        signs = [sign for sign in (1.0, -1.0) if abs(self.translation[axis] + sign * step_px) <= limit + 1e-9]
+        offsets = [sign * step_px * self.metres_per_px[axis] * self.axes[:, axis] for sign in signs]
         best = None
-        for sign in (1.0, -1.0):
-            if abs(self.translation[axis] + sign * step_px) > limit + 1e-9:
-                continue
-            undo = self.state.translate(sign * step_px * self.metres_per_px[axis] * self.axes[:, axis])
-            value = cost()
-            self.state.restore(undo)
+        for sign, value in zip(signs, moved(offsets) if signs else []):
             if value < here and (best is None or value < best[0]):
                 best = (value, sign)
         if best is None:
@@ -348,6 +502,8 @@ class _FrameFit:
         self.state.translate(best[1] * step_px * self.metres_per_px[axis] * self.axes[:, axis])
         self.translation[axis] += best[1] * step_px
         self.dirty[:] = True
+        self.prepared.clear()
+        self.pose_version += 1
         self.counts["translation_steps"] += 1
         return True
 
@@ -355,12 +511,12 @@ class _FrameFit:
         settings = self.settings
         others = [HEAD, *LEGS] + ([] if settings.ignore_tail else [TAIL])
         for x_iteration in range(settings.max_x_iterations):
-            moved_x = self.translation_step(0, self.non_overlay)
+            moved_x = self.translation_step(0, self.non_overlay(), self.non_overlay_moved)
             for y_iteration in range(settings.max_y_iterations):
                 if (x_iteration or y_iteration) and settings.refresh != "frame":
                     self.refresh()
                 before = self.torso_cost()
-                self.translation_step(1, self.torso_cost)
+                self.translation_step(1, before, self.torso_cost_moved)
                 self.rotate_component(TORSO)
                 for component in others:
                     self.rotate_component(component)
