@@ -36,7 +36,7 @@ class SegmentSettings:
     max_hole_fraction: float = 0.02  # holes larger than this fraction of the frame stay open
     lost_shrink: float = 0.3        # cut smaller than this fraction of the moved mask: lost
     jump_fraction: float = 0.5      # centroid moved more than this times the subject's size: lost
-    flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST
+    flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST
     relocate: bool = True           # shift the moved mask onto the key frames' colours if clearly better
     relocate_reach: float = 16.0    # px searched around the moved mask, plus twice the speed
     relocate_margin: float = 0.02   # agreement gain (per mask pixel, -1..1 scale) needed to move

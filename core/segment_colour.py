@@ -11,8 +11,10 @@ import numpy as np
 # k-means (GrabCut's own and ours) draws on OpenCV's global RNG: seeding it before each fit
 # makes a frame's cut depend on its inputs only, so re-running from a correction reproduces the rest.
 RNG_SEED = 0x5EED
-_BINS = 16  # per BGR channel: 4096 colour bins
-_SHIFT = 4  # 256 / 16
+_BINS = 32  # per BGR channel: 32768 colour bins
+_SHIFT = 3  # 256 / 32
+_SMOOTHING = 0.5       # bins: the Gaussian the counts are blurred with (neighbouring shades share)
+_PRIOR_FRACTION = 0.065  # of the first key frame's pixels, spread over all bins of each histogram
 
 
 def _bin_index(image):
@@ -55,17 +57,37 @@ def fit_gmm(pixels, seed=None):
     return np.concatenate([weights, means.ravel(), covariances.ravel()])[None, :]
 
 
+def _smoothed(counts):
+    """Histogram counts blurred across neighbouring bins along each of the three colour axes."""
+    size = 2 * int(np.ceil(2.5 * _SMOOTHING)) + 1
+    kernel = cv2.getGaussianKernel(size, _SMOOTHING).astype(np.float32)
+    cube = counts.reshape(_BINS, _BINS, _BINS).astype(np.float32)
+    for axis in range(3):
+        rows = np.ascontiguousarray(np.moveaxis(cube, axis, -1))
+        blurred = cv2.sepFilter2D(rows.reshape(-1, _BINS), -1, kernel, np.ones((1, 1), np.float32),
+                                  borderType=cv2.BORDER_CONSTANT)
+        cube = np.moveaxis(blurred.reshape(rows.shape), -1, axis)
+    return cube.reshape(-1).astype(np.float64)
+
+
 class ColourModel:
     """A colour histogram ratio (subject vs background) and GrabCut's subject GMM, from key frames.
 
     Both pool every key frame learned: histogram counts add up, and the GMM (the 1x65 float64
     form cv2.grabCut takes as a frozen model) is fitted on subject pixels sampled from each key,
     so a correction adds the colours it shows without dropping those seen before.
+
+    The histogram is fine (32 levels per channel: a golden coat and dry grass differ by a few
+    levels) and its counts are blurred by half a bin, so a shade next to one the key frames showed
+    counts too. Every bin of both histograms starts from the same small count (a fixed fraction
+    of the first key frame's pixels); the subject has fewer pixels, so a colour no key frame
+    showed (motion blur mixing coat and grass) leans mildly towards the subject.
     """
 
     def __init__(self):
-        self._subject = np.ones(_BINS ** 3)
-        self._background = np.ones(_BINS ** 3)
+        self._subject = np.zeros(_BINS ** 3)
+        self._background = np.zeros(_BINS ** 3)
+        self._prior = None  # count every bin starts from
         self.log_ratio_table = np.zeros(_BINS ** 3, np.float32)
         self._samples = []  # subject pixels sampled from each key frame
         self.subject_gmm = None
@@ -75,7 +97,11 @@ class ColourModel:
         bins = _bin_index(image)
         self._subject += np.bincount(bins[mask], minlength=_BINS ** 3)
         self._background += np.bincount(bins[~mask], minlength=_BINS ** 3)
-        ratio = np.log(self._subject / self._subject.sum()) - np.log(self._background / self._background.sum())
+        if self._prior is None:
+            self._prior = _PRIOR_FRACTION * mask.size / _BINS ** 3
+        subject = _smoothed(self._subject) + self._prior
+        background = _smoothed(self._background) + self._prior
+        ratio = np.log(subject / subject.sum()) - np.log(background / background.sum())
         self.log_ratio_table = ratio.astype(np.float32)
         pixels = image[mask]
         rng = np.random.default_rng(RNG_SEED + len(self._samples))
