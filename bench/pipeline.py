@@ -70,7 +70,8 @@ def run(dataset_dir, reference, options):
     started = time.perf_counter()
     scene.frame_set(initial + 1)
     if count > initial + 1:
-        run_operator(bpy.ops.contour_mocap.track_forward, frame_count=count - initial - 1, solver=solver)
+        run_operator(bpy.ops.contour_mocap.track_forward, frame_count=count - initial - 1, solver=solver,
+                     **options.get("motion", {}))
     tracking_seconds = time.perf_counter() - started
     last_run = dict(scene.get("contour_mocap_last_run", {}))
     bpy.ops.wm.save_mainfile()

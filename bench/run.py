@@ -38,6 +38,10 @@ def add_arguments(parser):
     parser.add_argument("--frames", type=int, help="frames to render / track (default: the whole dataset)")
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="where built datasets are kept")
     parser.add_argument("--solver", help="tracker to run, one of bench.pipeline.SOLVERS (default: the pipeline's own)")
+    parser.add_argument("--no-turns", dest="turns", action="store_false",
+                        help="Track Forward without the Turns option (silhouette tracker)")
+    parser.add_argument("--depth", action="store_true",
+                        help="Track Forward with the Nearer / Farther option (silhouette tracker)")
 
 
 def default_reference(dataset):
@@ -150,10 +154,12 @@ def run(args):
         reference = str(datasets.resolve_rig(reference, args.data_root).resolve())
     pipeline = load_pipeline()
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
-               "data_root": str(args.data_root), "solver": args.solver}
+               "data_root": str(args.data_root), "solver": args.solver,
+               "motion": {"turns": args.turns, "depth": args.depth}}
     result = pipeline.run(dataset.root, reference, options)
     finished = time.perf_counter()
-    report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "frames": len(result["frames"]),
+    report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "motion": options["motion"],
+              "frames": len(result["frames"]),
               **score(dataset, result, reference),
               "total_seconds": finished - built, "dataset_seconds": built - started,
               "peak_rss_mb": peak_rss_mb()}

@@ -3,8 +3,9 @@ memory), results written as JSON to bench_out/ and as the table in docs/benchmar
 
     .venv/bin/python -m bench.run_all [--frames N] [--only davis:dog demo ...]
 
-When bench.pipeline defines SOLVERS (tracker names), every dataset runs once per solver so the
-paper's tracker and the alternatives sit side by side in one table.
+Every dataset runs once per tracker (bench.pipeline.SOLVERS), so the paper's tracker and the
+alternatives sit side by side in one table, and once more with the silhouette tracker's
+Nearer / Farther option, which an artist turns on for footage where the animal approaches.
 """
 
 import argparse
@@ -29,37 +30,40 @@ COLUMNS = (("dataset", "dataset"), ("solver", "solver"), ("frames", "frames"),
            ("tracking.fps", "track fps"), ("total_seconds", "total s"), ("peak_rss_mb", "peak RSS MB"))
 
 
-def solvers():
+def variants():
+    """(label, bench.run arguments) per row of a dataset: each tracker, then the silhouette
+    tracker with Nearer / Farther."""
     try:
         pipeline = importlib.import_module("contour_mocap.bench.pipeline")
     except ModuleNotFoundError:
-        return [None]
-    return list(getattr(pipeline, "SOLVERS", [None]))
+        return [(None, [])]
+    rows = [(solver, ["--solver", solver]) for solver in getattr(pipeline, "SOLVERS", [])]
+    if "silhouette" in getattr(pipeline, "SOLVERS", []):
+        rows.append(("silhouette+depth", ["--solver", "silhouette", "--depth"]))
+    return rows or [(None, [])]
 
 
-def out_file(out_dir, dataset, solver):
-    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", dataset) + (f"__{solver}" if solver else "")
+def out_file(out_dir, dataset, label):
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", dataset) + (f"__{label.replace('+', '_')}" if label else "")
     return out_dir / f"{stem}.json"
 
 
-def command(dataset, out, frames, solver):
+def command(dataset, out, frames, arguments):
     cmd = ["tools/contour-mocap", "bench", "--dataset", dataset, "--out", str(out)]
     if frames:
         cmd += ["--frames", str(frames)]
-    if solver:
-        cmd += ["--solver", solver]
-    return cmd
+    return cmd + list(arguments)
 
 
-def run_one(dataset, out, frames, solver):
-    """Run one benchmark in a fresh process; its JSON, or {'dataset', 'error'}."""
-    cmd = [sys.executable, "-m", "contour_mocap.bench.run"] + command(dataset, out, frames, solver)[2:]
-    print("bench:", " ".join(command(dataset, out, frames, solver)), flush=True)
+def run_one(dataset, out, frames, label, arguments):
+    """Run one benchmark in a fresh process; its JSON (its row labelled), or {'dataset', 'error'}."""
+    cmd = [sys.executable, "-m", "contour_mocap.bench.run"] + command(dataset, out, frames, arguments)[2:]
+    print("bench:", " ".join(command(dataset, out, frames, arguments)), flush=True)
     done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     if done.returncode == 0 and out.is_file():
-        return json.loads(out.read_text())
+        return {**json.loads(out.read_text()), "solver": label}
     lines = [line for line in done.stderr.splitlines() if line.strip() and "EGL" not in line]
-    return {"dataset": dataset, "solver": solver, "error": lines[-1] if lines else f"exit {done.returncode}"}
+    return {"dataset": dataset, "solver": label, "error": lines[-1] if lines else f"exit {done.returncode}"}
 
 
 def field(result, dotted):
@@ -129,11 +133,11 @@ def main(argv=None):
     args = parser.parse_args(argv)
     results, commands = [], []
     for dataset in args.only:
-        for solver in solvers():
-            out = out_file(args.out_dir, dataset, solver)
+        for label, arguments in variants():
+            out = out_file(args.out_dir, dataset, label)
             commands.append(command(dataset, out.relative_to(REPO) if out.is_relative_to(REPO) else out,
-                                    args.frames, solver))
-            results.append(run_one(dataset, out, args.frames, solver))
+                                    args.frames, arguments))
+            results.append(run_one(dataset, out, args.frames, label, arguments))
             print(json.dumps(results[-1]), flush=True)
     write_doc(results_section(results, commands), args.doc)
     print(f"bench: wrote {args.doc}")

@@ -13,8 +13,24 @@ def add_arguments(parser):
     add_blend_arguments(parser)
     parser.add_argument("--start", type=int, help="the frame whose pose tracking starts from (default: current)")
     parser.add_argument("--end", type=int, help="the last frame to track (default: the clip's end)")
+    add_tracker_arguments(parser)
+
+
+def add_tracker_arguments(parser):
+    """The tracker and its motion options, shared by `track` and `propagate`."""
     parser.add_argument("--solver", choices=list(SOLVERS), default=next(iter(SOLVERS)),
                         help="the tracker (default: %(default)s)")
+    parser.add_argument("--no-turns", dest="turns", action="store_false",
+                        help="keep the body from turning about the vertical (silhouette tracker)")
+    parser.add_argument("--depth", action="store_true",
+                        help="let the body move towards or away from the camera (silhouette tracker)")
+    parser.add_argument("--leg-abduction", action="store_true",
+                        help="let the legs swing sideways out of the motion plane (silhouette tracker)")
+
+
+def tracker_options(args):
+    """The tracking operators' keyword arguments for the tracker options."""
+    return {"solver": args.solver, "turns": args.turns, "depth": args.depth, "leg_abduction": args.leg_abduction}
 
 
 def _summary(context, operation):
@@ -38,5 +54,5 @@ def run(args):
         count = args.end - scene.frame_current
         if count < 1:
             raise InputError(f"--end {args.end} is not after the start frame {scene.frame_current}")
-    run_operator(bpy.ops.contour_mocap.track_forward, frame_count=count, solver=args.solver)
+    run_operator(bpy.ops.contour_mocap.track_forward, frame_count=count, **tracker_options(args))
     return finish(args, _summary(context, NAME))

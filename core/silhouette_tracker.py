@@ -61,13 +61,14 @@ class SilhouetteTrackerSettings:
     damping: float = 1e-2               # initial Levenberg-Marquardt lambda
     max_step_deg: float = 25.0          # largest rotation of one bone in one step
     track_tail: bool = True             # the paper leaves the tail out; here it is tracked
-    root_yaw: bool = False              # out of plane: turn about subject y
+    root_yaw: bool = True               # out of plane: turn about subject y
     prior_yaw_deg: float = 20.0         # sigma of the root's yaw away from the prediction
     root_depth: bool = False            # out of plane: move along subject z (nearer or farther)
     prior_depth: float = 0.05           # sigma of that move, as a share of the distance to the camera
+    plane_depth: float = 0.2            # sigma of the body's distance from the Subject Plane, same unit
     leg_abduction: bool = False         # out of plane: legs swing about subject x
     pin_weight: float = 2.0             # artist pins (bone ends at pixels) against the contour terms
-    register_px: float = 0.0            # search radius of the whole-body shift before the fit (0: off)
+    register_px: float = 40.0           # search radius of the whole-body shift before the fit (0: off)
     register_gain: float = 0.02         # IoU the shift must gain to be taken
     swap_test: bool = True              # refit overlapping leg pairs from the swapped hypothesis
     swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
@@ -256,6 +257,7 @@ class _FrameFit:
         self.P = np.diag([settings.scale, settings.scale, 1.0]) @ P
         frame = _matrix(subject_frame)
         self.axes = frame[:3, :3] / np.linalg.norm(frame[:3, :3], axis=0)
+        self.origin = frame[:3, 3]
         self.freedoms = freedoms_of(model, settings)
         tracked = np.ones(len(COMPONENT_NAMES), bool)
         tracked[TAIL] = settings.track_tail
@@ -281,23 +283,36 @@ class _FrameFit:
         box = bounding_box(pixels, self.field.mask.shape, margin=1)
         return rasterize(pixels[model.triangles], self.field.mask.shape, box), box
 
-    def prior_widths(self, world):
-        """(N,) sigma per freedom: radians for rotations, metres for the root's translation."""
-        f = self.freedoms
-        sigma = np.full(f.size, np.radians(self.settings.prior_deg))
+    def prior(self, world):
+        """The temporal prior as (N,) inverse variances and (N,) centres of the frame's increment:
+        each freedom is held near the prediction (centre 0; radians for rotations, metres for the
+        root's translation), and the depth also near the Subject Plane, so that moving towards the
+        camera follows a subject that does while a subject walking in the plane does not drift."""
+        f, settings = self.freedoms, self.settings
+        sigma = np.full(f.size, np.radians(settings.prior_deg))
+        centre = np.zeros(f.size)
         if f.translate:
             root = world[self.model.root_frames[0], :3, 3]
             here, _ = project(self.P, root[None])
             for k in (0, 1):
                 moved, _ = project(self.P, (root + 1e-3 * self.axes[:, k])[None])
                 pixels = max(float(np.linalg.norm(moved - here)), 1e-9)
-                sigma[len(f.bones) + k] = self.settings.prior_px * 1e-3 / pixels
+                sigma[len(f.bones) + k] = settings.prior_px * 1e-3 / pixels
             if f.depth:
                 camera = -np.linalg.solve(self.P[:, :3], self.P[:, 3])
-                sigma[len(f.bones) + 2] = self.settings.prior_depth * float(np.linalg.norm(root - camera))
+                distance = float(np.linalg.norm(root - camera))
+                row = len(f.bones) + 2
+                sigma[row] = settings.prior_depth * distance
         if f.yaw:
-            sigma[-1] = np.radians(self.settings.prior_yaw_deg)
-        return sigma
+            sigma[-1] = np.radians(settings.prior_yaw_deg)
+        inverse_var = 1.0 / sigma ** 2
+        if f.translate and f.depth:
+            # two quadratics on the depth step t: (t / sigma)^2 + ((offset + t) / anchor)^2
+            offset = float((root - self.origin) @ self.axes[:, 2])
+            anchor = 1.0 / (settings.plane_depth * distance) ** 2
+            centre[row] = -offset * anchor / (inverse_var[row] + anchor)
+            inverse_var[row] += anchor
+        return inverse_var, centre
 
     def shift_increment(self, world, shift):
         """The increment moving the root along subject x and y so its image moves by `shift`."""
@@ -331,11 +346,11 @@ class _FrameFit:
         the final linearization (with a fresh outline unless `final_outline` is off) and the
         total increment."""
         settings = self.settings
-        inverse_var = 1.0 / self.prior_widths(world) ** 2
+        inverse_var, centre = self.prior(world)
         limits = LimitTest(self.model, basis)
         total = np.zeros(self.freedoms.size)
         current = self.linearize(basis, world)
-        cost = current.cost
+        cost = current.cost + 0.5 * float((inverse_var * centre ** 2).sum())
         lam = settings.damping
         max_step = np.radians(settings.max_step_deg)
         rotations = len(self.freedoms.bones)
@@ -343,10 +358,10 @@ class _FrameFit:
         for _ in range(iterations - 1):
             if since >= settings.refresh_every:
                 current = self.linearize(current.basis, current.world)
-                cost = current.cost + 0.5 * float((inverse_var * total ** 2).sum())
+                cost = current.cost + 0.5 * float((inverse_var * (total - centre) ** 2).sum())
                 since = 0
             H = current.H + np.diag(inverse_var)
-            g = current.g + inverse_var * total
+            g = current.g + inverse_var * (total - centre)
             A = H + lam * np.diag(np.diag(H))
             delta = -np.linalg.solve(A, g)
             largest = np.abs(delta[:rotations]).max(initial=0.0)
@@ -355,7 +370,7 @@ class _FrameFit:
             trial_basis, trial_world, delta = self.step_with_limits(current.basis, current.world, delta, limits)
             trial = self.linearize(trial_basis, trial_world, current)
             since += 1
-            trial_cost = trial.cost + 0.5 * float((inverse_var * (total + delta) ** 2).sum())
+            trial_cost = trial.cost + 0.5 * float((inverse_var * (total + delta - centre) ** 2).sum())
             if trial_cost < cost:
                 gain = (cost - trial_cost) / max(cost, 1e-12)
                 current, cost, total = trial, trial_cost, total + delta

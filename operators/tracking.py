@@ -16,6 +16,7 @@ from mathutils import Matrix
 
 from ..core.errors import ContourMocapError, InputError
 from ..core.fit import FitSettings, Pin, fit_initial_pose
+from ..core.silhouette_tracker import SilhouetteTrackerSettings
 from ..core.track_run import SOLVERS, TrackRun, neighbouring_range
 from . import capture as capture_module
 from . import polls, rig_bridge, tracked_keys
@@ -27,6 +28,26 @@ _SOLVER_ITEMS = [(name, name.title(), (module.__doc__ or name).strip().splitline
 def _solver_property():
     return EnumProperty(name="Tracker", items=_SOLVER_ITEMS, default=_SOLVER_ITEMS[0][0],
                         description="Which tracker follows the subject from frame to frame")
+
+
+class _MotionOptions:
+    """The silhouette tracker's out-of-plane freedoms as options of the tracking operators (so
+    the buttons and the headless commands share them)."""
+
+    turns: BoolProperty(name="Turns", default=True,
+                        description="Let the whole body turn about the vertical (an animal turning towards or away "
+                                    "from the camera); silhouette tracker only")
+    depth: BoolProperty(name="Nearer / Farther", default=False,
+                        description="Let the body move towards or away from the camera across the Subject Plane "
+                                    "(the animal grows or shrinks in the image); silhouette tracker only")
+    leg_abduction: BoolProperty(name="Leg Abduction", default=False,
+                                description="Let the legs swing sideways out of the motion plane; silhouette tracker only")
+
+    def _settings(self):
+        """The chosen tracker's settings with these options (None: the tracker's defaults)."""
+        if self.solver != "silhouette":
+            return None
+        return SilhouetteTrackerSettings(root_yaw=self.turns, root_depth=self.depth, leg_abduction=self.leg_abduction)
 
 
 def _clip_frames(clip):
@@ -144,6 +165,7 @@ def flagged_frames(scene):
 class _TrackingOperator:
     """Shared modal/background driver of one or more TrackRuns, keys written when it ends."""
 
+
     @classmethod
     def poll(cls, context):
         return _poll_inputs(cls, context)
@@ -257,7 +279,7 @@ class _TrackingOperator:
         return self._finish(context, stopped=stopped, error=error)
 
 
-class CONTOUR_MOCAP_OT_track_forward(_TrackingOperator, bpy.types.Operator):
+class CONTOUR_MOCAP_OT_track_forward(_MotionOptions, _TrackingOperator, bpy.types.Operator):
     bl_description = ("Track the reference model forward from this frame, keying every tracked frame; "
                       "stops before the next frame the artist keyed")
     bl_idname = "contour_mocap.track_forward"
@@ -280,10 +302,10 @@ class CONTOUR_MOCAP_OT_track_forward(_TrackingOperator, bpy.types.Operator):
         skeleton = capture.model.skeleton
         basis = current_basis(context, capture.armature, skeleton, start)
         return [TrackRun(capture.model, start, basis, range(start + 1, end + 1), capture.mask, capture.projection,
-                         capture.subject_frame, self.solver)]
+                         capture.subject_frame, self.solver, self._settings())]
 
 
-class CONTOUR_MOCAP_OT_propagate_correction(_TrackingOperator, bpy.types.Operator):
+class CONTOUR_MOCAP_OT_propagate_correction(_MotionOptions, _TrackingOperator, bpy.types.Operator):
     bl_description = ("Re-track forward and backward from the pose the artist corrected and keyed on this frame, up to "
                       "the neighbouring corrected frames; keys the artist set are never changed")
     bl_idname = "contour_mocap.propagate_correction"
@@ -304,7 +326,7 @@ class CONTOUR_MOCAP_OT_propagate_correction(_TrackingOperator, bpy.types.Operato
         skeleton = capture.model.skeleton
         basis = current_basis(context, capture.armature, skeleton, frame)
         return [TrackRun(capture.model, frame, basis, frames, capture.mask, capture.projection, capture.subject_frame,
-                         self.solver)
+                         self.solver, self._settings())
                 for frames in (forward, backward) if frames]
 
 

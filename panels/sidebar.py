@@ -178,17 +178,29 @@ def _flagged(layout, scene):
         layout.label(text=f"Poor fit on {len(frames)} frames: {shown}", icon="ERROR")
 
 
+def _tracking_button(layout, sidebar, idname, icon):
+    """A Track or Propagate button carrying the sidebar's frame count and motion options."""
+    button = layout.operator(idname, icon=icon)
+    button.frame_count = sidebar.track_frames
+    button.turns, button.depth = sidebar.track_turns, sidebar.track_depth
+    button.leg_abduction = sidebar.track_leg_abduction
+
+
 def draw_track(layout, context):
     sidebar = context.scene.contour_mocap_sidebar
     layout.prop(sidebar, "track_frames")
-    layout.operator("contour_mocap.track_forward", icon="PLAY").frame_count = sidebar.track_frames
+    row = layout.row(align=True)
+    row.prop(sidebar, "track_turns", toggle=True)
+    row.prop(sidebar, "track_depth", toggle=True)
+    row.prop(sidebar, "track_leg_abduction", toggle=True)
+    _tracking_button(layout, sidebar, "contour_mocap.track_forward", "PLAY")
     _flagged(layout, context.scene)
 
 
 def draw_refine_export(layout, context):
     sidebar = context.scene.contour_mocap_sidebar
     layout.label(text="Fix a pose, key it, then:")
-    layout.operator("contour_mocap.propagate_correction", icon="ANIM").frame_count = sidebar.track_frames
+    _tracking_button(layout, sidebar, "contour_mocap.propagate_correction", "ANIM")
     column = _column(layout, "Export the action")
     column.operator("contour_mocap.export_amc", text="Acclaim Motion (.amc)")
     column.operator("export_anim.bvh", text="BVH (.bvh)")

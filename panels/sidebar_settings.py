@@ -1,5 +1,5 @@
-"""The sidebar's own settings (scene.contour_mocap_sidebar): the model-contour overlay and the
-frame count the Track and Propagate buttons pass to their operators."""
+"""The sidebar's own settings (scene.contour_mocap_sidebar): the model-contour overlay and what
+the Track and Propagate buttons pass to their operators (frame count, motion options)."""
 
 import bpy
 from bpy.props import BoolProperty, FloatVectorProperty, IntProperty, PointerProperty
@@ -20,6 +20,17 @@ class CONTOUR_MOCAP_PG_sidebar(bpy.types.PropertyGroup):
         name="Frames", default=0, min=0,
         description="Frames Track Forward and Propagate Correction run over from the current frame "
                     "(0: Track runs to the clip's end, Propagate up to the neighbouring corrections)")
+    track_turns: BoolProperty(
+        name="Turns", default=True,
+        description="Tracking lets the whole body turn about the vertical (an animal turning towards or away "
+                    "from the camera)")
+    track_depth: BoolProperty(
+        name="Nearer / Farther", default=False,
+        description="Tracking lets the body move towards or away from the camera (the animal grows or shrinks "
+                    "in the image)")
+    track_leg_abduction: BoolProperty(
+        name="Leg Abduction", default=False,
+        description="Tracking lets the legs swing sideways out of the motion plane")
 
 
 classes = (CONTOUR_MOCAP_PG_sidebar,)

@@ -196,6 +196,7 @@ class _TrackDriver(_Reports, _TrackingOperator):
     frame_count = 4
     solver = "paper"
     _make_runs = CONTOUR_MOCAP_OT_track_forward._make_runs
+    _settings = CONTOUR_MOCAP_OT_track_forward._settings
 
 
 def test_track_esc_keeps_finished_frames(project):

@@ -175,7 +175,8 @@ def test_panels_draw_with_footage_camera_and_reference_model(ui, space, capfd):
     assert {"CONTOUR_MOCAP_PG_segment.mask", "CONTOUR_MOCAP_PG_segment.box_min",
             "CONTOUR_MOCAP_PG_segment.keep_layer", "CONTOUR_MOCAP_PG_rig.mesh",
             "CONTOUR_MOCAP_PG_bone.component", "CONTOUR_MOCAP_PG_bone.locked", "CONTOUR_MOCAP_PG_bone.mirror",
-            "CONTOUR_MOCAP_PG_sidebar.show_model_overlay", "CONTOUR_MOCAP_PG_sidebar.track_frames"} <= seen
+            "CONTOUR_MOCAP_PG_sidebar.show_model_overlay", "CONTOUR_MOCAP_PG_sidebar.track_frames",
+            "CONTOUR_MOCAP_PG_sidebar.track_turns", "CONTOUR_MOCAP_PG_sidebar.track_depth"} <= seen
     settings = [b.contour_mocap for b in armature.data.bones]
     summary = (f"{len(settings)} bones, {sum(s.locked for s in settings)} locked, "
                f"{sum(bool(s.mirror) for s in settings) // 2} symmetric pairs")
@@ -188,8 +189,11 @@ def test_panels_draw_with_footage_camera_and_reference_model(ui, space, capfd):
     assert "Poor fit on 1 frames: 3" in _labels(drawn["Track"])
     assert "Check frames 4 7" in _labels(drawn["Footage & Segmentation"])
     bpy.context.scene.contour_mocap_sidebar.track_frames = 12
+    bpy.context.scene.contour_mocap_sidebar.track_turns = False
     drawn = draw_panels(ui, space, capfd)
-    assert "bpy.ops.contour_mocap.track_forward(frame_count=12)" in [i.get("operator") for i in drawn["Track"]]
+    buttons = [i.get("operator") for i in drawn["Track"] if i.get("operator")]
+    assert any(b.startswith("bpy.ops.contour_mocap.track_forward(") and "frame_count=12" in b and "turns=False" in b
+               for b in buttons), buttons
 
 
 def _poll_cases():
