@@ -6,6 +6,7 @@ TrackRun: `step()` tracks one frame and returns it, so a caller can stop between
 are streamed, never all held at once.
 """
 
+import inspect
 import time
 from dataclasses import dataclass, field
 
@@ -48,6 +49,7 @@ class TrackRun:
     solver: str = "silhouette"
     settings: object = None        # the solver's settings; None takes its defaults
     poor_fit: float = 0.6          # frames whose silhouette IoU is below this are flagged
+    pins_of: object = None         # frame -> core.fit.Pin list: bone ends the artist placed (trackers taking pins)
     _state: object = field(default=None, repr=False)
     _done: list = field(default_factory=list, repr=False)
     core_seconds: float = 0.0      # time spent inside the tracker itself (the rest is I/O and Blender)
@@ -58,6 +60,7 @@ class TrackRun:
             raise InputError(f"unknown tracker {self.solver!r}; choose one of {', '.join(SOLVERS)}")
         self._tracker = SOLVERS[self.solver]
         self._options = {} if self.settings is None else {"settings": self.settings}
+        self._takes_pins = "pins" in inspect.signature(self._tracker.track_frame).parameters
 
     def __len__(self):
         return len(self.frames)
@@ -83,7 +86,10 @@ class TrackRun:
         frame = self.frames[len(self._done)]
         mask, P = self._mask(frame), self.projection_of(frame)
         tracking = time.perf_counter()
-        result = self._tracker.track_frame(self.model, self._state, mask, P, self.subject_frame, **self._options)
+        options = dict(self._options)
+        if self.pins_of is not None and self._takes_pins:
+            options["pins"] = self.pins_of(frame)
+        result = self._tracker.track_frame(self.model, self._state, mask, P, self.subject_frame, **options)
         self.core_seconds += time.perf_counter() - tracking
         self._state = result.state
         tracked = TrackedFrame(frame, result.basis, float(result.fit_score), result.component_valid,

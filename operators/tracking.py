@@ -30,9 +30,9 @@ def _solver_property():
                         description="Which tracker follows the subject from frame to frame")
 
 
-class _MotionOptions:
-    """The silhouette tracker's out-of-plane freedoms as options of the tracking operators (so
-    the buttons and the headless commands share them)."""
+class _TrackerOptions:
+    """The silhouette tracker's out-of-plane freedoms and joint pins as options of the tracking
+    operators (so the buttons and the headless commands share them)."""
 
     turns: BoolProperty(name="Turns", default=True,
                         description="Let the whole body turn about the vertical (an animal turning towards or away "
@@ -42,12 +42,23 @@ class _MotionOptions:
                                     "(the animal grows or shrinks in the image); silhouette tracker only")
     leg_abduction: BoolProperty(name="Leg Abduction", default=False,
                                 description="Let the legs swing sideways out of the motion plane; silhouette tracker only")
+    use_pins: BoolProperty(name="Use Joint Pins", default=True,
+                           description="On every tracked frame, pull joints towards the markers of clip tracks named "
+                                       "after bones ('<bone>' or '<bone> tail'), e.g. a paw followed by the clip "
+                                       "tracker; silhouette tracker only")
 
     def _settings(self):
         """The chosen tracker's settings with these options (None: the tracker's defaults)."""
         if self.solver != "silhouette":
             return None
         return SilhouetteTrackerSettings(root_yaw=self.turns, root_depth=self.depth, leg_abduction=self.leg_abduction)
+
+    def _pins_of(self, capture):
+        """frame -> the joint pins on it, or None when pins are off."""
+        if not self.use_pins:
+            return None
+        clip, skeleton = capture.clip, capture.model.skeleton
+        return lambda frame: pins_from_tracks(clip, frame, skeleton)
 
 
 def _clip_frames(clip):
@@ -279,7 +290,7 @@ class _TrackingOperator:
         return self._finish(context, stopped=stopped, error=error)
 
 
-class CONTOUR_MOCAP_OT_track_forward(_MotionOptions, _TrackingOperator, bpy.types.Operator):
+class CONTOUR_MOCAP_OT_track_forward(_TrackerOptions, _TrackingOperator, bpy.types.Operator):
     bl_description = ("Track the reference model forward from this frame, keying every tracked frame; "
                       "stops before the next frame the artist keyed")
     bl_idname = "contour_mocap.track_forward"
@@ -302,10 +313,10 @@ class CONTOUR_MOCAP_OT_track_forward(_MotionOptions, _TrackingOperator, bpy.type
         skeleton = capture.model.skeleton
         basis = current_basis(context, capture.armature, skeleton, start)
         return [TrackRun(capture.model, start, basis, range(start + 1, end + 1), capture.mask, capture.projection,
-                         capture.subject_frame, self.solver, self._settings())]
+                         capture.subject_frame, self.solver, self._settings(), pins_of=self._pins_of(capture))]
 
 
-class CONTOUR_MOCAP_OT_propagate_correction(_MotionOptions, _TrackingOperator, bpy.types.Operator):
+class CONTOUR_MOCAP_OT_propagate_correction(_TrackerOptions, _TrackingOperator, bpy.types.Operator):
     bl_description = ("Re-track forward and backward from the pose the artist corrected and keyed on this frame, up to "
                       "the neighbouring corrected frames; keys the artist set are never changed")
     bl_idname = "contour_mocap.propagate_correction"
@@ -326,7 +337,7 @@ class CONTOUR_MOCAP_OT_propagate_correction(_MotionOptions, _TrackingOperator, b
         skeleton = capture.model.skeleton
         basis = current_basis(context, capture.armature, skeleton, frame)
         return [TrackRun(capture.model, frame, basis, frames, capture.mask, capture.projection, capture.subject_frame,
-                         self.solver, self._settings())
+                         self.solver, self._settings(), pins_of=self._pins_of(capture))
                 for frames in (forward, backward) if frames]
 
 

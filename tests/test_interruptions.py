@@ -197,6 +197,8 @@ class _TrackDriver(_Reports, _TrackingOperator):
     solver = "paper"
     _make_runs = CONTOUR_MOCAP_OT_track_forward._make_runs
     _settings = CONTOUR_MOCAP_OT_track_forward._settings
+    _pins_of = CONTOUR_MOCAP_OT_track_forward._pins_of
+    use_pins = True
 
 
 def test_track_esc_keeps_finished_frames(project):

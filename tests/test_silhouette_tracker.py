@@ -133,8 +133,9 @@ def test_jacobian_matches_finite_differences(gallop):
     from contour_mocap.core.silhouette import project
 
     model, bases, projections, masks = gallop
-    settings = silhouette_tracker.SilhouetteTrackerSettings(root_yaw=True, leg_abduction=True)
+    settings = silhouette_tracker.SilhouetteTrackerSettings(root_yaw=True, root_depth=True, leg_abduction=True)
     fit = silhouette_tracker._FrameFit(model, masks[1], projections[1], SUBJECT, settings)
+    assert fit.freedoms.depth and fit.freedoms.yaw
     world = fit.world_of(bases[1])
     vertices = np.arange(0, len(model.rest_vertices), 11)
     joints, coefficients = model.skin.joints[vertices], model.weights[vertices]
@@ -162,3 +163,37 @@ def test_optional_freedoms_and_untracked_tail(gallop):
     assert ious.min() > 0.8
     for result in results:
         assert np.array_equal(result.basis[tail], bases[0][tail])
+
+
+def test_joint_pins_pull_bone_ends_onto_their_markers(gallop):
+    """Pins (the artist's clip tracks named after bones) on every frame: from a start with both
+    leg pairs swapped, the pinned paws land on the markers; without pins they stay off."""
+    from contour_mocap.core.fit import Pin, joints_of
+    from contour_mocap.core.track_run import TrackRun
+
+    model, bases, projections, masks = gallop
+    fit = silhouette_tracker._FrameFit(model, masks[0], projections[0], SUBJECT,
+                                       silhouette_tracker.SilhouetteTrackerSettings())
+    basis, world = bases[0], fit.world_of(bases[0])
+    for pair in silhouette_tracker.LEG_PAIRS:
+        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.axes, pair)
+        basis, world = silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.axes)
+    paws = [int(max(np.flatnonzero(model.components == c), key=lambda b: model.depth[b])) for c in (2, 3, 4, 5)]
+
+    def truth(frame):
+        heads, _ = joints_of(model, fit.world_of(bases[frame]), projections[frame])
+        return heads[paws]
+
+    def pins_of(frame):
+        return [Pin(bone, "head", x, y) for bone, (x, y) in zip(paws, truth(frame))]
+
+    errors = {}
+    for pinned in (False, True):
+        run = TrackRun(model, 0, basis, [1, 2, 3], masks.__getitem__, projections.__getitem__, SUBJECT,
+                       pins_of=pins_of if pinned else None)
+        done = run.run()
+        errors[pinned] = np.array([np.linalg.norm(joints_of(model, fit.world_of(t.basis), projections[t.frame])[0][paws]
+                                                  - truth(t.frame), axis=1).mean() for t in done])
+    print("paw error (px) without pins", np.round(errors[False], 2), "with pins", np.round(errors[True], 2))
+    assert errors[True].max() < 3.0
+    assert errors[True].mean() < 0.5 * errors[False].mean()

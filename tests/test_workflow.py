@@ -216,8 +216,8 @@ def test_stopping_halfway_keeps_only_finished_frames(blender, scene_file, tmp_pa
     # the modal path: prepare, a few timer ticks' worth of frames, then Esc
     operator = Report()
     operator.frame_count, operator.solver = 10, "silhouette"
-    operator.turns, operator.depth, operator.leg_abduction = True, False, False
-    for name in ("_prepare", "_make_runs", "_settings", "_step", "_finish", "_done_count"):
+    operator.turns, operator.depth, operator.leg_abduction, operator.use_pins = True, False, False, True
+    for name in ("_prepare", "_make_runs", "_settings", "_pins_of", "_step", "_finish", "_done_count"):
         setattr(operator, name, getattr(CONTOUR_MOCAP_OT_track_forward, name).__get__(operator))
     operator._prepare(bpy.context)
     for _ in range(3):
@@ -294,3 +294,42 @@ def test_undo_restores_the_action_before_tracking(blender, scene_file, tmp_path)
     assert after.keys() == before.keys()
     for channel in before:
         assert np.array_equal(after[channel], before[channel]), channel
+
+
+def test_track_forward_follows_joint_pins_on_later_frames(blender, scene_file, tmp_path):
+    """A clip track named after a bone with markers on tracked frames pins that joint there (the
+    artist's fix for a paw the silhouette cannot place); Use Joint Pins off ignores it."""
+    from contour_mocap.core.fit import joints_of
+    from contour_mocap.core.skeleton import forward_kinematics
+    from contour_mocap.operators import capture, rig_bridge
+
+    bpy = blender
+    dataset = scene_file[0]
+    errors = {}
+    for use_pins in (False, True):
+        scene, armature = _fitted(bpy, scene_file[1], tmp_path / str(use_pins))
+        scene_capture = capture.gather(bpy.context)
+        model = scene_capture.model
+        bone = "lforepaw"
+        world = forward_kinematics(model.skeleton, rig_bridge.pose_basis(armature, model.skeleton),
+                                   root=model.armature_matrix)
+        start, _ = joints_of(model, world, scene_capture.projection(1))
+        # the marker: 12 px ahead of where the fitted paw is, on frames 2-5
+        target = start[model.skeleton.index(bone)] + (12.0, 0.0)
+        clip = scene.active_clip
+        track = clip.tracking.tracks.new(name=bone, frame=2)
+        for frame in range(2, 6):
+            track.markers.insert_frame(frame, co=(target[0] / SIZE[0], 1.0 - target[1] / SIZE[1]))
+        scene.frame_set(1)
+        assert bpy.ops.contour_mocap.track_forward(frame_count=4, use_pins=use_pins) == {"FINISHED"}
+        found = []
+        for frame in range(2, 6):
+            scene.frame_set(frame)
+            world = forward_kinematics(model.skeleton, rig_bridge.pose_basis(armature, model.skeleton),
+                                       root=model.armature_matrix)
+            heads, _ = joints_of(model, world, scene_capture.projection(frame))
+            found.append(np.linalg.norm(heads[model.skeleton.index(bone)] - target))
+        errors[use_pins] = np.array(found)
+    print("pinned paw off its marker (px): pins off", np.round(errors[False], 2), "on", np.round(errors[True], 2))
+    assert errors[True].max() < 4.0
+    assert errors[True].mean() < 0.5 * errors[False].mean()
