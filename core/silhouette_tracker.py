@@ -354,6 +354,7 @@ class _FrameFit:
         lam = settings.damping
         max_step = np.radians(settings.max_step_deg)
         rotations = len(self.freedoms.bones)
+        frozen = np.zeros(self.freedoms.size, bool)     # bones held at a joint limit for this solve
         since = 0
         for _ in range(iterations - 1):
             if since >= settings.refresh_every:
@@ -363,11 +364,17 @@ class _FrameFit:
             H = current.H + np.diag(inverse_var)
             g = current.g + inverse_var * (total - centre)
             A = H + lam * np.diag(np.diag(H))
+            # an active set: a bone whose step ran into its limit is held there, and the others
+            # are solved without it
+            A[frozen], A[:, frozen], g = 0.0, 0.0, np.where(frozen, 0.0, g)
+            A[frozen, frozen] = 1.0
             delta = -np.linalg.solve(A, g)
             largest = np.abs(delta[:rotations]).max(initial=0.0)
             if largest > max_step:
                 delta *= max_step / largest
+            wanted = delta != 0
             trial_basis, trial_world, delta = self.step_with_limits(current.basis, current.world, delta, limits)
+            frozen |= wanted & (delta == 0)
             trial = self.linearize(trial_basis, trial_world, current)
             since += 1
             trial_cost = trial.cost + 0.5 * float((inverse_var * (total + delta - centre) ** 2).sum())
