@@ -193,8 +193,8 @@ def ray_differences(points, o, component_bits, subject, *, ray_search=40.0, ray_
     if pad < 2 * ray_search + 3:
         raise ValueError("the subject's padding is too small for this ray search")
     # a point farther than the search from the image cannot reach it: its rays stay outside
-    usable = ((reach > 1e-9) & (points[:, 0] > -ray_search - 1) & (points[:, 0] < width + ray_search + 1)
-              & (points[:, 1] > -ray_search - 1) & (points[:, 1] < height + ray_search + 1))
+    usable = (reach > 1e-9) & ((points > -ray_search - 1) & (points < (width + ray_search + 1,
+                                                                         height + ray_search + 1))).all(axis=1)
     index = np.flatnonzero(usable)
     if not len(index):
         return d, found
@@ -208,49 +208,51 @@ def ray_differences(points, o, component_bits, subject, *, ray_search=40.0, ray_
     centre = 2 * half * np.arange(-((steps + half) // (2 * half)), (steps + half) // (2 * half) + 1)
     near = subject.near_bits(half * ray_step + np.sqrt(2.0) + 1e-6)
 
-    def pixel(rows, sample, axis):
-        """floor(c + t direction) of the samples, as floats (whole numbers)."""
-        position = (ray_step * sample) * direction[rows, axis, None]
-        position += c[rows, axis, None]
+    # arrays are (axis, sample, point): numpy is quick along the long point axis
+    c_axes, direction_axes = np.ascontiguousarray(c.T), np.ascontiguousarray(direction.T)
+
+    def pixels(rows, sample):
+        """floor(c + t direction) (2, samples, rows) of the samples (samples, rows), as whole floats."""
+        position = (ray_step * sample)[None] * direction_axes[:, None, rows]
+        position += c_axes[:, None, rows]
         return np.floor(position, out=position)
 
     def flat(rows, sample):
-        index = pixel(rows, sample, 1)
-        index *= stride
-        index += pixel(rows, sample, 0)
-        index += pad * stride + pad
-        return index.astype(np.int64)
+        x, y = pixels(rows, sample)
+        y *= stride
+        y += x
+        y += pad * stride + pad
+        return y.astype(np.int64)
 
-    coarse = flat(slice(None), np.clip(centre, -steps, steps)[None])
-    rows, stretch = np.nonzero(near[coarse] & bits[:, None])
+    coarse = flat(slice(None), np.clip(centre, -steps, steps)[:, None])
+    stretch, rows = np.nonzero(near[coarse] & bits)
     if not len(rows):
         return d, found
-    pair = centre[stretch, None] + np.arange(-half, half)                   # first sample of each pair
-    samples = flat(rows, np.clip(np.concatenate([pair, pair[:, -1:] + 1], axis=1), -steps, steps))
+    pair = centre[stretch] + np.arange(-half, half)[:, None]                # (2 half, stretches) first samples
+    samples = flat(rows, np.clip(np.concatenate([pair, pair[-1:] + 1]), -steps, steps))
     value = subject.padded_filled[samples]
-    change = (value[:, 1:] != value[:, :-1]) & (pair >= -steps) & (pair < steps)
-    which, k = np.nonzero(change)
+    change = (value[1:] != value[:-1]) & (pair >= -steps) & (pair < steps)
+    k, which = np.nonzero(change)
     # the inside sample of each change carries the component bits of the nearest outline pixel
-    inside = np.where(value[which, k], samples[which, k], samples[which, k + 1])
-    middle = ray_step * pair[which, k] + 0.5 * ray_step
-    ours = ((subject.padded_bits[inside] & bits[rows[which]]) != 0) & (middle > -reach[rows[which]])
-    which, k, middle = which[ours], k[ours], middle[ours]
-    if not len(which):
-        return d, found
-    order = np.lexsort((np.abs(middle), rows[which]))
-    which, k = which[order], k[order]
-    first = np.r_[True, rows[which[1:]] != rows[which[:-1]]]
-    which, k = which[first], k[first]
+    inside = np.where(value[k, which], samples[k, which], samples[k + 1, which])
+    first_sample = pair[k, which]
+    middle = ray_step * first_sample + 0.5 * ray_step
     row = rows[which]
+    ours = ((subject.padded_bits[inside] & bits[row]) != 0) & (middle > -reach[row])
+    row, first_sample, middle = row[ours], first_sample[ours], middle[ours]
+    if not len(row):
+        return d, found
+    # per point the change nearest c; of two as near, the one behind c (the lower sample)
+    order = np.lexsort((first_sample, np.abs(middle), row))
+    row, first_sample = row[order], first_sample[order]
+    first = np.r_[True, row[1:] != row[:-1]]
+    row, first_sample = row[first], first_sample[first]
     # place the crossing where the ray leaves the pixel of the sample before the change
-    before = pair[which, k][:, None]
-    px, py = pixel(row, before, 0)[:, 0], pixel(row, before, 1)[:, 0]
-    dx, dy = direction[row, 0], direction[row, 1]
-    cx, cy = c[row, 0], c[row, 1]
-    safe_x, safe_y = np.where(dx != 0, dx, 1.0), np.where(dy != 0, dy, 1.0)
-    exit_x = np.where(dx > 0, (px + 1 - cx) / safe_x, np.where(dx < 0, (px - cx) / safe_x, np.inf))
-    exit_y = np.where(dy > 0, (py + 1 - cy) / safe_y, np.where(dy < 0, (py - cy) / safe_y, np.inf))
-    crossing = np.minimum(exit_x, exit_y)
+    pixel = pixels(row, first_sample[None])[:, 0].T
+    along = direction[row]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        exits = (pixel + (along > 0) - c[row]) / along
+    crossing = np.where(along != 0, exits, np.inf).min(axis=1)
     good = crossing > -reach[row]
     d[index[row[good]]] = crossing[good]
     found[index[row[good]]] = True
@@ -284,6 +286,12 @@ def distance_norm(e, ed, e_previous, ed_previous, weight=2.0):
     return d1 + d2
 
 
+def scalar_distance_norm(e, ed, e_previous, ed_previous, weight=2.0):
+    """distance_norm of plain numbers, the same operations without numpy's per-call cost."""
+    scale = weight if e * e_previous < 0 else 1.0
+    return scale * abs(e - e_previous) + scale * abs(ed - ed_previous)
+
+
 def torso_error(errors, previous, bones, weight=2.0, invalid_penalty=40.0):
     """T(E) = sum over the torso bones of ||D(E_p)|| + ||D(E_n)||.
 
@@ -299,12 +307,19 @@ def torso_error(errors, previous, bones, weight=2.0, invalid_penalty=40.0):
 def choose_side(errors, previous, bone):
     """Algorithm 1's pick: of the sides valid now and on the previous frame, the one with the
     smaller |ed - |e|| (the more consistent side); None when neither is usable."""
-    usable = errors.valid[bone] & previous.valid[bone]
-    if not usable.any():
-        return None
-    spread = np.abs(errors.ed[bone] - np.abs(errors.e[bone]))
-    spread = np.where(usable, spread, np.inf)
-    return int(np.argmin(spread))
+    return pick_side(errors.e[bone], errors.ed[bone], errors.valid[bone] & previous.valid[bone])
+
+
+def pick_side(e, ed, usable):
+    """choose_side on one bone's (E_p, E_n) values: the usable side with the smaller |ed - |e||,
+    E_p on a tie, None when neither is usable."""
+    best = None
+    for side in (POSITIVE, NEGATIVE):
+        if usable[side]:
+            spread = abs(ed[side] - abs(e[side]))
+            if best is None or spread < best[0]:
+                best = (spread, side)
+    return None if best is None else best[1]
 
 
 def rotation_direction(side, e, e_previous):

@@ -26,8 +26,8 @@ import numpy as np
 
 from .components import COMPONENT_NAMES, HEAD, LEGS, TAIL, TORSO
 from .contour_error import (
-    COMPONENT_BITS, ContourErrors, bone_errors, choose_side, distance_norm, feet, ray_differences,
-    rotation_direction, sides, subject_contour, torso_error,
+    COMPONENT_BITS, ContourErrors, bone_errors, feet, pick_side, ray_differences, rotation_direction,
+    scalar_distance_norm, sides, subject_contour, torso_error,
 )
 from .errors import InputError
 from .metrics import silhouette_iou
@@ -58,6 +58,7 @@ class TrackerSettings:
     max_x_iterations: int = 10              # Algorithm 3's outer loop, bounded
     max_y_iterations: int = 4               # Algorithm 3's inner loop, bounded
     refresh: str = "frame"                  # re-extract the model outline per: frame, iteration, pass
+    tie_px: float = 1e-9                    # a fall of ||D|| or T(E) smaller than this is rounding, not a reduction
 
     def __post_init__(self):
         if self.refresh not in REFRESH_POLICIES:
@@ -109,10 +110,13 @@ class _FrameFit:
         # rotating by a about subject z through h moves p by sin(a) z x (p - h) + (1 - cos(a)) z x (z x (p - h)):
         # in the image (homogeneous) those two terms are (p - h) @ self.spin.T
         z = self.axes[:, 2]
-        cross = np.array([[0.0, -z[2], z[1]], [z[2], 0.0, -z[0]], [-z[1], z[0], 0.0]])
-        self.spin = np.concatenate([self.P[:, :3] @ cross, self.P[:, :3] @ cross @ cross])   # (6, 3)
+        self.cross = np.array([[0.0, -z[2], z[1]], [z[2], 0.0, -z[0]], [-z[1], z[0], 0.0]])   # v -> z x v
+        self.spin = np.concatenate([self.P[:, :3] @ self.cross, self.P[:, :3] @ self.cross @ self.cross])  # (6, 3)
         self.state = PoseState(model, basis)
         self.previous = previous_errors
+        if previous_errors is not None:   # per bone as plain numbers, for Algorithm 1's bookkeeping
+            self.previous_rows = (previous_errors.e.tolist(), previous_errors.ed.tolist(),
+                                  previous_errors.valid.tolist())
         count = len(model.skeleton)
         self.total_rotation = np.zeros(count)
         self.translation = np.zeros(2)
@@ -152,16 +156,7 @@ class _FrameFit:
         self.point_bone = bones[keep][order]
         self.point_t = contour.t[keep][order]
         self.contour_xy = contour.xy[keep][order]
-        ends = model.edges[edge]                                      # (n, 2)
-        self.point_joints = model.skin.joints[ends]                   # (n, 2, K)
-        weights = model.weights[ends]                                 # (n, 2, K)
-        # the share of each weight that moves when the point's own bone rotates (its subtree's joints)
-        moving = weights * model.subtree[self.point_bone[:, None, None], self.point_joints]
-        self.point_weights = np.stack([weights, moving])              # (2, n, 2, K)
-        t = self.point_t
-        self.point_moving = moving.sum(axis=2)[:, 0] * (1 - t) + moving.sum(axis=2)[:, 1] * t
-        rest = model.rest_vertices[ends]
-        self.point_rest = np.concatenate([rest, np.ones(rest.shape[:2] + (1,))], axis=2)
+        self._point_skin(model.edges[edge])
         self.point_bits = COMPONENT_BITS[model.components[self.point_bone]]
         self.starts = np.searchsorted(self.point_bone, np.arange(len(model.skeleton) + 1))
         self.model_mask, self.model_box = contour.mask, contour.box
@@ -174,6 +169,31 @@ class _FrameFit:
         self.costs.clear()
         self.counts["refreshes"] += 1
 
+    def _point_skin(self, ends):
+        """Each contour point as a linear function of the skinning matrices: a point at t on the
+        edge `ends` (n, 2) is rows (n, 4J) of weight x homogeneous rest position, so its world
+        position is `skin @ flat(skinning)`; `moving` holds the part the point's own bone's
+        rotation carries (the weights of its subtree's joints)."""
+        model, bone_count = self.model, len(self.model.skeleton)
+        count = len(ends)
+        t = np.stack([1 - self.point_t, self.point_t], axis=1)                   # (n, 2)
+        joints = model.skin.joints[ends]                                        # (n, 2, K)
+        weight = model.weights[ends] * t[:, :, None]
+        moves = model.subtree[self.point_bone[:, None, None], joints]
+        rest = np.concatenate([model.rest_vertices[ends], np.ones((count, 2, 1))], axis=2)   # (n, 2, 4)
+        slot = (np.arange(count)[:, None, None] * bone_count + joints).ravel()
+        skin = np.empty((2, 4, count * bone_count))
+        for part, share in enumerate((weight, weight * moves)):
+            for axis in range(4):
+                skin[part, axis] = np.bincount(slot, (share * rest[:, :, None, axis]).ravel(), count * bone_count)
+        self.point_skin = skin.reshape(2, 4, count, bone_count).transpose(0, 2, 3, 1).reshape(2, count, 4 * bone_count)
+        self.point_moving = (weight * moves).sum(axis=(1, 2))                    # moving weight sum
+        self.point_weight = weight.sum(axis=(1, 2))                              # whole weight sum
+
+    def _flat_skinning(self):
+        """(4J, 3): the skinning matrices laid out so that point_skin @ it is world positions."""
+        return self.state.skinning_matrices()[:, :3, :].transpose(0, 2, 1).reshape(-1, 3)
+
     def _skinned(self, vertices):
         model = self.model
         return _skin(self.state.skinning_matrices(), model.skin.joints[vertices], model.weights[vertices],
@@ -185,17 +205,12 @@ class _FrameFit:
     def _image_points(self, points, moving=False):
         """Homogeneous image positions (n, 3) of contour points at the current pose and, with
         `moving`, the two image-space terms (n, 6) of rotating each point's own bone (see spin)."""
-        skinning = self.state.skinning_matrices()[:, :3, :]
-        weights = self.point_weights[:, points] if moving else self.point_weights[0, points]
-        ends = np.einsum("...nek,nekij,nej->...nei", weights, skinning[self.point_joints[points]],
-                         self.point_rest[points])
-        t = self.point_t[points, None]
-        x = ends[..., 0, :] * (1 - t) + ends[..., 1, :] * t
+        skinning = self._flat_skinning()
+        h = self.point_skin[0, points] @ (skinning @ self.P[:, :3].T) + self.P[:, 3]
         if not moving:
-            return x @ self.P[:, :3].T + self.P[:, 3], None
+            return h, None
         heads = self.state.world[self.point_bone[points], :3, 3]
-        arm = x[1] - self.point_moving[points, None] * heads
-        return x[0] @ self.P[:, :3].T + self.P[:, 3], arm @ self.spin.T
+        return h, self.point_skin[1, points] @ (skinning @ self.spin.T) - self.point_moving[points, None] * (heads @ self.spin.T)
 
     def _joints(self):
         """World heads and tails (2J, 3) at the current pose."""
@@ -203,27 +218,19 @@ class _FrameFit:
         heads = world[:, :3, 3]
         return np.concatenate([heads, heads + world[:, :3, 1] * self.model.skeleton.lengths[:, None]])
 
-    def _errors(self, h, bones, candidate, joints_h, count):
-        """E per candidate pose and bone: (count * J, 2) rows. h (n, 3): homogeneous image points of
-        the points' bones (n,) in candidate (n,); joints_h (count, 2J, 3): homogeneous heads, tails."""
-        self.counts["evaluations"] += count
+    def _errors(self, h, bones, seg, has_child, slot, count):
+        """Eq. 1 for `count` slots (candidate poses, or candidate x bone): h (n, 3) homogeneous image
+        points of the points' bones (n,), seg (n, 4, 3) homogeneous image head and tail of each
+        point's bone and of its fallback child, slot (n,) where each point's difference goes."""
         self.counts["batches"] += 1
-        model, settings = self.model, self.settings
-        bone_count = len(model.skeleton)
+        settings = self.settings
         c = h[:, :2] / h[:, 2:]
-        joints = joints_h[..., :2] / joints_h[..., 2:]
-        heads, tails = joints[:, :bone_count], joints[:, bone_count:]
-        child = model.fallback_child[bones]
-        j1, j2 = heads[candidate, bones], tails[candidate, bones]
-        o = feet(c, j1, j2, heads[candidate, child], tails[candidate, child], child >= 0)
-        side = sides(c, j1, j2)
-        d, found = ray_differences(c, o, COMPONENT_BITS[model.components[bones]], self.subject,
+        seg = seg[..., :2] / seg[..., 2:]
+        o = feet(c, seg[:, 0], seg[:, 1], seg[:, 2], seg[:, 3], has_child)
+        side = sides(c, seg[:, 0], seg[:, 1])
+        d, found = ray_differences(c, o, COMPONENT_BITS[self.model.components[bones]], self.subject,
                                    ray_search=settings.ray_search_px, ray_step=settings.ray_step_px)
-        errors = bone_errors(candidate * bone_count + bones, side, d, found, count * bone_count,
-                             settings.min_intersections)
-        return [ContourErrors(*(a.reshape(count, bone_count, 2)[i] for a in (errors.e, errors.ed, errors.count,
-                                                                            errors.valid)))
-                for i in range(count)]
+        return bone_errors(slot, side, d, found, count, settings.min_intersections)
 
     def _shifted_errors(self, points, shifts):
         """E of the bones owning `points` with the whole model moved by each world offset (C, 3)."""
@@ -233,14 +240,19 @@ class _FrameFit:
             return [ContourErrors.empty(len(self.model.skeleton)) for _ in range(count)]
         h, _ = self._image_points(points)
         image_shift = shifts @ self.P[:, :3].T                                    # (C, 3)
-        weight = self.point_weights[0, points].sum(axis=2)                        # skin weight sums (n, 2)
-        t = self.point_t[points]
-        weight = weight[:, 0] * (1 - t) + weight[:, 1] * t
-        moved = (h[None] + weight[None, :, None] * image_shift[:, None]).reshape(-1, 3)
+        moved = (h[None] + self.point_weight[points][None, :, None] * image_shift[:, None]).reshape(-1, 3)
         joints = self._joints() @ self.P[:, :3].T + self.P[:, 3]
-        joints = joints[None] + image_shift[:, None]
+        joints = joints[None] + image_shift[:, None]                              # (C, 2J, 3)
+        bone_count = len(self.model.skeleton)
         bones = np.tile(self.point_bone[points], count)
-        return self._errors(moved, bones, np.repeat(np.arange(count), len(h)), joints, count)
+        candidate = np.repeat(np.arange(count), len(h))
+        child = self.model.fallback_child[bones]
+        seg = joints[candidate[:, None], np.stack([bones, bones + bone_count, child, child + bone_count], axis=1)]
+        self.counts["evaluations"] += count
+        errors = self._errors(moved, bones, seg, child >= 0, candidate * bone_count + bones, count * bone_count)
+        return [ContourErrors(*(a.reshape(count, bone_count, 2)[i] for a in (errors.e, errors.ed, errors.count,
+                                                                            errors.valid)))
+                for i in range(count)]
 
     def evaluate(self, points):
         """E_p, E_n of the bones owning `points` (a slice or index array), at the current pose."""
@@ -252,8 +264,9 @@ class _FrameFit:
     # --- Algorithm 1 and 2: rotation ----------------------------------------------------------
 
     def _rotated_errors(self, bones, angles):
-        """E of each candidate: bones[i] turned by angles[i] about subject z through its head from
-        the prepared pose, everything else as it is (the bones' inputs are unchanged since)."""
+        """E of each candidate, bones[i] turned by angles[i] about subject z through its head from
+        the prepared pose (its inputs are unchanged since), as rows ([e_p, e_n], [ed_p, ed_n],
+        [valid_p, valid_n]) of plain numbers for Algorithm 1's bookkeeping."""
         bones = np.asarray(bones, np.int64)
         angles = np.asarray(angles, np.float64)
         parts = [self.prepared[b]["image"] for b in bones]
@@ -263,31 +276,35 @@ class _FrameFit:
         spin = np.concatenate([p[1] for p in parts])
         sine, versine = np.sin(angles), 1 - np.cos(angles)
         h = h + sine[candidate, None] * spin[:, :3] + versine[candidate, None] * spin[:, 3:]
-        world = self._joints()
-        heads = self.state.world[bones, :3, 3]
-        arms = (world[None] - heads[:, None]) @ self.spin.T                      # (C, 2J, 6)
-        moves = np.tile(self.model.subtree[bones], 2)[..., None]                 # (C, 2J, 1)
-        joints = (world @ self.P[:, :3].T + self.P[:, 3])[None] \
-            + moves * (sine[:, None, None] * arms[..., :3] + versine[:, None, None] * arms[..., 3:])
-        return self._errors(h, np.repeat(bones, sizes), candidate, joints, len(bones))
+        # head and tail of the bone and of its fallback child (in its subtree), turned with it
+        world, lengths = self.state.world, self.model.skeleton.lengths
+        child = self.model.fallback_child[bones]
+        head, child_head = world[bones, :3, 3], world[child, :3, 3]
+        ends = np.stack([head, head + world[bones, :3, 1] * lengths[bones, None],
+                         child_head, child_head + world[child, :3, 1] * lengths[child, None]], axis=1)
+        arms = (ends - head[:, None]) @ self.spin.T                                # (C, 4, 6)
+        seg = (ends @ self.P[:, :3].T + self.P[:, 3]) \
+            + (sine[:, None, None] * arms[..., :3] + versine[:, None, None] * arms[..., 3:])
+        self.counts["evaluations"] += len(bones)
+        errors = self._errors(h, np.repeat(bones, sizes), seg[candidate], (child >= 0)[candidate], candidate,
+                              len(bones))
+        return list(zip(errors.e.tolist(), errors.ed.tolist(), errors.valid.tolist()))
 
-    def _axis_signs(self, bone, angles):
-        """For the bone turned by each angle about subject z: +1 when a further positive turn moves
+    def _axis_signs(self, bones, angles):
+        """For each bone turned by its angle about subject z: +1 when a further positive turn moves
         its tail to the right of j1 -> j2 in the image, -1 when to the left, 0 when seen end-on."""
-        world = self.state.world[bone]
-        head = world[:3, 3]
-        arm = world[:3, 1] * self.model.skeleton.lengths[bone]
-        z = self.axes[:, 2]
+        world = self.state.world[bones]
+        head = world[:, :3, 3]
+        arm = world[:, :3, 1] * self.model.skeleton.lengths[bones, None]
         angles = np.asarray(angles, np.float64)[:, None]
-        zxa = np.cross(z, arm)
-        axis = arm + np.sin(angles) * zxa + (1 - np.cos(angles)) * np.cross(z, zxa)    # (k, 3)
-        velocity_3d = np.cross(z, axis)
-        P = self.P
-        h = P[:, :3] @ head + P[:, 3]
-        tail = axis @ P[:, :3].T + h
-        rate = velocity_3d @ P[:, :3].T
+        turn = arm @ self.cross.T                                                 # z x arm
+        axis = arm + np.sin(angles) * turn + (1 - np.cos(angles)) * (turn @ self.cross.T)
+        P = self.P[:, :3]
+        h = head @ P.T + self.P[:, 3]
+        tail = axis @ P.T + h
+        rate = axis @ (P @ self.cross).T                                          # P (z x axis)
         velocity = (rate[:, :2] * tail[:, 2:] - tail[:, :2] * rate[:, 2:]) / tail[:, 2:] ** 2
-        direction = tail[:, :2] / tail[:, 2:] - h[:2] / h[2]
+        direction = tail[:, :2] / tail[:, 2:] - h[:, :2] / h[:, 2:]
         dot = velocity[:, 1] * direction[:, 0] - velocity[:, 0] * direction[:, 1]   # velocity . (-dy, dx)
         scale = np.hypot(velocity[:, 0], velocity[:, 1]) * np.hypot(direction[:, 0], direction[:, 1])
         return np.where((scale == 0) | (np.abs(dot) < 1e-6 * scale), 0, np.sign(dot)).astype(int)
@@ -297,7 +314,7 @@ class _FrameFit:
         or the bone's total for the frame `total` would pass the maximum)."""
         if side is None or sign == 0:
             return 0.0
-        angle = rotation_direction(side, errors.e[bone, side], self.previous.e[bone, side]) * sign * self.step
+        angle = rotation_direction(side, errors[0][side], self.previous_rows[0][bone][side]) * sign * self.step
         return 0.0 if abs(total + angle) > self.max_rotation + 1e-12 else angle
 
     def _prepare_images(self, bones):
@@ -312,27 +329,25 @@ class _FrameFit:
 
     def prepare(self, bones):
         """For each bone, at the current pose: its points' image geometry, its E, the side and first
-        step Algorithms 1-2 pick, and the E after that step (two batched evaluations for all)."""
+        step Algorithms 1-2 pick, and the E after that step. One batch evaluates E unturned and
+        one step either way (the step is +-rotation_step, its sign known only from E)."""
         bones = [b for b in bones if b not in self.prepared]
         if not bones:
             return
         self._prepare_images(bones)
-        for bone, errors in zip(bones, self._rotated_errors(bones, np.zeros(len(bones)))):
-            side = choose_side(errors, self.previous, bone)
-            sign = self._axis_signs(bone, [0.0])[0] if side is not None else 0
-            self.prepared[bone].update(errors=errors, side=side,
-                                       angle=self._next_angle(bone, errors, side, sign, self.total_rotation[bone]))
-        stepping = [b for b in bones if self.prepared[b]["angle"] != 0]
-        if stepping:
-            firsts = self._rotated_errors(stepping, [self.prepared[b]["angle"] for b in stepping])
-            for bone, errors in zip(stepping, firsts):
-                self.prepared[bone]["first"] = errors
+        signs = self._axis_signs(bones, np.zeros(len(bones)))
+        rows = self._rotated_errors(np.repeat(bones, 3), np.tile([0.0, self.step, -self.step], len(bones)))
+        for index, (bone, sign) in enumerate(zip(bones, signs)):
+            errors, turned = rows[3 * index], {self.step: rows[3 * index + 1], -self.step: rows[3 * index + 2]}
+            side = pick_side(errors[0], errors[1], [a and b for a, b in zip(errors[2], self.previous_rows[2][bone])])
+            angle = self._next_angle(bone, errors, side, sign, self.total_rotation[bone])
+            self.prepared[bone].update(errors=errors, side=side, angle=angle, first=turned.get(angle))
 
     def step_bone(self, bone):
         """Algorithm 1's inner loop for one bone; True when at least one step was kept.
 
         The steps are judged in runs: a run turns the bone k = 1, 2, ... steps the same way from
-        one pose, with all its E after the first step evaluated in one batch, and walks them
+        one pose, its E evaluated in batches (k = 1, then 2-3, 4-7, ...), and walks them
         exactly as one step at a time would (reduction, side, Algorithm 2's direction and the
         axis sign rechecked after every step); a run ends where the direction would turn."""
         previous, weight = self.previous, self.settings.previous_weight
@@ -350,13 +365,16 @@ class _FrameFit:
             run, after = 0, [self.prepared[bone]["first"]]
             stop = True
             for k in range(1, allowed + 1):
-                if k == 2:
-                    after += self._rotated_errors([bone] * (allowed - 1), angle * np.arange(2, allowed + 1))
+                if k > len(after):   # the next steps, twice as many as so far (most runs are short)
+                    more = np.arange(k, min(2 * k - 1, allowed) + 1)
+                    after += self._rotated_errors([bone] * len(more), angle * more)
                 judged = self._reduced(errors, after[k - 1], bone, side, weight)
                 if judged is None:
                     break
                 side, errors, run = judged, after[k - 1], k
-                next_angle = self._next_angle(bone, errors, side, self._axis_signs(bone, [k * angle])[0], totals[k])
+                if k == 1:
+                    signs = self._axis_signs([bone] * allowed, angle * np.arange(1, allowed + 1))
+                next_angle = self._next_angle(bone, errors, side, signs[k - 1], totals[k])
                 if next_angle != angle:
                     stop = next_angle == 0
                     break
@@ -397,15 +415,15 @@ class _FrameFit:
     def _reduced(self, before, after, bone, side, weight):
         """The side whose ||D(E)|| the step reduced: the chosen one, or the other one if the
         chosen side lost its contour; None when the reduction failed (both sides invalid, or
-        ||D|| did not go down)."""
-        previous = self.previous
+        ||D|| did not go down). before, after: rows as _rotated_errors gives them."""
+        previous_e, previous_ed, previous_valid = (rows[bone] for rows in self.previous_rows)
         for candidate in (side, 1 - side):
-            if after.valid[bone, candidate] and before.valid[bone, candidate] and previous.valid[bone, candidate]:
-                old = distance_norm(before.e[bone, candidate], before.ed[bone, candidate],
-                                    previous.e[bone, candidate], previous.ed[bone, candidate], weight)
-                new = distance_norm(after.e[bone, candidate], after.ed[bone, candidate],
-                                    previous.e[bone, candidate], previous.ed[bone, candidate], weight)
-                return candidate if new < old else None
+            if after[2][candidate] and before[2][candidate] and previous_valid[candidate]:
+                old = scalar_distance_norm(before[0][candidate], before[1][candidate], previous_e[candidate],
+                                           previous_ed[candidate], weight)
+                new = scalar_distance_norm(after[0][candidate], after[1][candidate], previous_e[candidate],
+                                           previous_ed[candidate], weight)
+                return candidate if new < old - self.settings.tie_px else None
         return None
 
     def _tried(self, bone):
@@ -428,7 +446,7 @@ class _FrameFit:
                 if bone not in self.prepared:
                     # with it, the later bones still to try: a bone that moves before one of them
                     # is reached drops the ones it affects, so what is used is never stale
-                    self.prepare([b for b in bones[index:] if self._tried(b)])
+                    self.prepare([bone] + [b for b in bones[index + 1:] if self._tried(b) and not model.affected[bone, b]])
                 rotated |= self.step_bone(bone)
             if not rotated:
                 break
@@ -495,7 +513,7 @@ class _FrameFit:
         offsets = [sign * step_px * self.metres_per_px[axis] * self.axes[:, axis] for sign in signs]
         best = None
         for sign, value in zip(signs, moved(offsets) if signs else []):
-            if value < here and (best is None or value < best[0]):
+            if value < here - self.settings.tie_px and (best is None or value < best[0] - self.settings.tie_px):
                 best = (value, sign)
         if best is None:
             return False
@@ -520,7 +538,7 @@ class _FrameFit:
                 self.rotate_component(TORSO)
                 for component in others:
                     self.rotate_component(component)
-                if not self.torso_cost() < before:
+                if not self.torso_cost() < before - settings.tie_px:
                     break
             if not moved_x:
                 break
