@@ -154,26 +154,38 @@ def subject_contour(mask, model_xy, model_components, *, boxes=None, max_distanc
 def feet(points, j1, j2, child_j1, child_j2, has_child):
     """Foot o of each point (n, 2) on its bone segment j1 j2 (n, 2 each), else on the child's
     segment, else the nearer endpoint (Step 6). Returns o (n, 2)."""
-    def foot(a, b):
-        ab = b - a
-        length2 = (ab * ab).sum(axis=1)
-        degenerate = length2 <= 0
-        u = ((points - a) * ab).sum(axis=1) / np.where(degenerate, 1.0, length2)
-        u[degenerate] = -1.0
-        return a + u[:, None] * ab, (u >= 0) & (u <= 1)
-
-    own, on_own = foot(j1, j2)
-    child, on_child = foot(child_j1, child_j2)
-    on_child &= has_child
-    to_j1, to_j2 = points - j1, points - j2
-    nearer = np.where(((to_j1 * to_j1).sum(axis=1) <= (to_j2 * to_j2).sum(axis=1))[:, None], j1, j2)
-    return np.where(on_own[:, None], own, np.where(on_child[:, None], child, nearer))
+    return feet_and_sides(points, j1, j2, child_j1, child_j2, has_child)[0]
 
 
 def sides(points, j1, j2):
     """(n,) POSITIVE (right of j1 -> j2, y down), NEGATIVE (left), or -1 on the line."""
     cross = (j2[:, 0] - j1[:, 0]) * (points[:, 1] - j1[:, 1]) - (j2[:, 1] - j1[:, 1]) * (points[:, 0] - j1[:, 0])
+    return _side(cross)
+
+
+def _side(cross):
     return np.where(cross > 0, POSITIVE, np.where(cross < 0, NEGATIVE, -1))
+
+
+def feet_and_sides(points, j1, j2, child_j1, child_j2, has_child):
+    """feet() and sides(points, j1, j2) in one go, on (axis, segment, point) arrays so every
+    operation runs along the long point axis."""
+    p = points.T[:, None]                                          # (2, 1, n)
+    a = np.stack([j1.T, child_j1.T], axis=1)                       # (2 axes, own / child, n)
+    ab = np.stack([j2.T, child_j2.T], axis=1) - a
+    to_a = p - a
+    length2 = ab[0] * ab[0] + ab[1] * ab[1]
+    degenerate = length2 <= 0
+    u = (to_a[0] * ab[0] + to_a[1] * ab[1]) / np.where(degenerate, 1.0, length2)
+    u[degenerate] = -1.0
+    on = (u >= 0) & (u <= 1)
+    on[1] &= has_child
+    foot = a + u * ab
+    to_j2 = p[:, 0] - j2.T
+    nearer = np.where(to_a[0, 0] * to_a[0, 0] + to_a[1, 0] * to_a[1, 0] <= to_j2[0] * to_j2[0] + to_j2[1] * to_j2[1],
+                      a[:, 0], j2.T)
+    o = np.where(on[0], foot[:, 0], np.where(on[1], foot[:, 1], nearer))
+    return o.T, _side(ab[0, 0] * to_a[1, 0] - ab[1, 0] * to_a[0, 0])
 
 
 def ray_differences(points, o, component_bits, subject, *, ray_search=40.0, ray_step=0.5):

@@ -26,8 +26,8 @@ import numpy as np
 
 from .components import COMPONENT_NAMES, HEAD, LEGS, TAIL, TORSO
 from .contour_error import (
-    COMPONENT_BITS, ContourErrors, bone_errors, feet, pick_side, ray_differences, rotation_direction,
-    scalar_distance_norm, sides, subject_contour, torso_error,
+    COMPONENT_BITS, ContourErrors, bone_errors, feet_and_sides, pick_side, ray_differences, rotation_direction,
+    scalar_distance_norm, subject_contour, torso_error,
 )
 from .errors import InputError
 from .metrics import silhouette_iou
@@ -218,19 +218,21 @@ class _FrameFit:
         heads = world[:, :3, 3]
         return np.concatenate([heads, heads + world[:, :3, 1] * self.model.skeleton.lengths[:, None]])
 
-    def _errors(self, h, bones, seg, has_child, slot, count):
-        """Eq. 1 for `count` slots (candidate poses, or candidate x bone): h (n, 3) homogeneous image
-        points of the points' bones (n,), seg (n, 4, 3) homogeneous image head and tail of each
-        point's bone and of its fallback child, slot (n,) where each point's difference goes."""
+    def _errors(self, h, slot, slot_bones, slot_seg):
+        """Eq. 1 for slots (candidate poses, or candidate x bone): h (n, 3) homogeneous image
+        points, slot (n,) where each point's difference goes, slot_bones (S,) the slots' bones and
+        slot_seg (S, 4, 3) the homogeneous image head and tail of each slot's bone and of its
+        fallback child."""
         self.counts["batches"] += 1
         settings = self.settings
         c = h[:, :2] / h[:, 2:]
-        seg = seg[..., :2] / seg[..., 2:]
-        o = feet(c, seg[:, 0], seg[:, 1], seg[:, 2], seg[:, 3], has_child)
-        side = sides(c, seg[:, 0], seg[:, 1])
-        d, found = ray_differences(c, o, COMPONENT_BITS[self.model.components[bones]], self.subject,
-                                   ray_search=settings.ray_search_px, ray_step=settings.ray_step_px)
-        return bone_errors(slot, side, d, found, count, settings.min_intersections)
+        seg = (slot_seg[..., :2] / slot_seg[..., 2:])[slot]
+        o, side = feet_and_sides(c, seg[:, 0], seg[:, 1], seg[:, 2], seg[:, 3],
+                                 (self.model.fallback_child[slot_bones] >= 0)[slot])
+        bits = COMPONENT_BITS[self.model.components[slot_bones]][slot]
+        d, found = ray_differences(c, o, bits, self.subject, ray_search=settings.ray_search_px,
+                                   ray_step=settings.ray_step_px)
+        return bone_errors(slot, side, d, found, len(slot_bones), settings.min_intersections)
 
     def _shifted_errors(self, points, shifts):
         """E of the bones owning `points` with the whole model moved by each world offset (C, 3)."""
@@ -244,12 +246,12 @@ class _FrameFit:
         joints = self._joints() @ self.P[:, :3].T + self.P[:, 3]
         joints = joints[None] + image_shift[:, None]                              # (C, 2J, 3)
         bone_count = len(self.model.skeleton)
-        bones = np.tile(self.point_bone[points], count)
-        candidate = np.repeat(np.arange(count), len(h))
-        child = self.model.fallback_child[bones]
-        seg = joints[candidate[:, None], np.stack([bones, bones + bone_count, child, child + bone_count], axis=1)]
+        every = np.arange(bone_count)
+        child = self.model.fallback_child
+        seg = joints[:, np.stack([every, every + bone_count, child, child + bone_count], axis=1)]   # (C, J, 4, 3)
+        slot = (np.arange(count)[:, None] * bone_count + self.point_bone[points]).ravel()
         self.counts["evaluations"] += count
-        errors = self._errors(moved, bones, seg, child >= 0, candidate * bone_count + bones, count * bone_count)
+        errors = self._errors(moved, slot, np.tile(every, count), seg.reshape(-1, 4, 3))
         return [ContourErrors(*(a.reshape(count, bone_count, 2)[i] for a in (errors.e, errors.ed, errors.count,
                                                                             errors.valid)))
                 for i in range(count)]
@@ -269,11 +271,15 @@ class _FrameFit:
         [valid_p, valid_n]) of plain numbers for Algorithm 1's bookkeeping."""
         bones = np.asarray(bones, np.int64)
         angles = np.asarray(angles, np.float64)
-        parts = [self.prepared[b]["image"] for b in bones]
-        sizes = np.array([len(p[0]) for p in parts])
-        candidate = np.repeat(np.arange(len(bones)), sizes)
-        h = np.concatenate([p[0] for p in parts])
-        spin = np.concatenate([p[1] for p in parts])
+        if (bones == bones[0]).all():
+            h, spin = self.prepared[bones[0]]["image"]
+            candidate = np.repeat(np.arange(len(bones)), len(h))
+            h, spin = np.tile(h, (len(bones), 1)), np.tile(spin, (len(bones), 1))
+        else:
+            parts = [self.prepared[b]["image"] for b in bones]
+            candidate = np.repeat(np.arange(len(bones)), [len(p[0]) for p in parts])
+            h = np.concatenate([p[0] for p in parts])
+            spin = np.concatenate([p[1] for p in parts])
         sine, versine = np.sin(angles), 1 - np.cos(angles)
         h = h + sine[candidate, None] * spin[:, :3] + versine[candidate, None] * spin[:, 3:]
         # head and tail of the bone and of its fallback child (in its subtree), turned with it
@@ -286,8 +292,7 @@ class _FrameFit:
         seg = (ends @ self.P[:, :3].T + self.P[:, 3]) \
             + (sine[:, None, None] * arms[..., :3] + versine[:, None, None] * arms[..., 3:])
         self.counts["evaluations"] += len(bones)
-        errors = self._errors(h, np.repeat(bones, sizes), seg[candidate], (child >= 0)[candidate], candidate,
-                              len(bones))
+        errors = self._errors(h, candidate, bones, seg)
         return list(zip(errors.e.tolist(), errors.ed.tolist(), errors.valid.tolist()))
 
     def _axis_signs(self, bones, angles):
@@ -444,9 +449,11 @@ class _FrameFit:
                 if not self._tried(bone):
                     continue
                 if bone not in self.prepared:
-                    # with it, the later bones still to try: a bone that moves before one of them
-                    # is reached drops the ones it affects, so what is used is never stale
-                    self.prepare([bone] + [b for b in bones[index + 1:] if self._tried(b) and not model.affected[bone, b]])
+                    # with it, the later bones still to try that its move would not change, and the
+                    # next one even if it would (most bones do not move); a bone that moves drops
+                    # what it affects, so what is used is never stale
+                    later = [b for b in bones[index + 1:] if self._tried(b)]
+                    self.prepare([bone] + [b for i, b in enumerate(later) if i == 0 or not model.affected[bone, b]])
                 rotated |= self.step_bone(bone)
             if not rotated:
                 break
