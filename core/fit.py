@@ -39,6 +39,7 @@ class FitSettings:
     rotate_bones: bool = True
     try_both_facings: bool = True       # test the model facing both ways along the plane's x axis
     working_height: int = 240           # px: the image is evaluated at this height (if smaller) for speed
+    refine_iterations: int = 24         # Levenberg-Marquardt steps of the last stage (0: none)
 
 
 @dataclass
@@ -276,6 +277,12 @@ def fit_initial_pose(model, mask, P, subject_frame, *, start_basis=None, pins=()
 
     height = float(np.ptp(state.world[:, :3, 3] @ plane_axes[:, 1]) + 1e-9)
     history = _Search(state, cost, settings, plane_axes, height).run(progress)
+    if settings.refine_iterations > 0:
+        refined = _refine(model, state.basis, mask, P, subject_frame, pins, settings.refine_iterations)
+        candidate = PoseState(model, refined)
+        if cost(candidate) < history[-1]:
+            state = candidate
+            history.append(cost(candidate))
 
     silhouette = silhouette_of(model, state.world, P, mask.shape)
     union = np.count_nonzero(silhouette | mask)
@@ -287,6 +294,19 @@ def fit_initial_pose(model, mask, P, subject_frame, *, start_basis=None, pins=()
         outside_fraction=np.count_nonzero(silhouette & ~mask) / max(np.count_nonzero(silhouette), 1),
         pin_errors=errors, evaluations=counter["evaluations"], history=history,
     )
+
+
+def _refine(model, basis, mask, P, subject_frame, pins, iterations):
+    """The pattern search's pose refined by the silhouette tracker's fit: all joints at once
+    against the outline distance (and the pins), joint limits and locked bones kept. The search
+    steps one freedom at a time on pixel counts and stalls a few degrees short; the contour fit
+    has gradients but needs a start this close."""
+    from .silhouette_tracker import SilhouetteState, SilhouetteTrackerSettings, track_frame
+
+    settings = SilhouetteTrackerSettings(iterations=iterations, refresh_every=3, prior_deg=90.0, prior_px=60.0,
+                                         velocity_share=0.0, root_yaw=False, register_px=0.0)
+    start = SilhouetteState(np.asarray(basis, np.float64), None)
+    return track_frame(model, start, mask, P, subject_frame, settings, pins=pins).basis
 
 
 def _onto_plane(model, world, subject_frame):
