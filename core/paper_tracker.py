@@ -181,12 +181,10 @@ class _FrameFit:
         weight = model.weights[ends] * t[:, :, None]
         moves = model.subtree[self.point_bone[:, None, None], joints]
         rest = np.concatenate([model.rest_vertices[ends], np.ones((count, 2, 1))], axis=2)   # (n, 2, 4)
-        slot = (np.arange(count)[:, None, None] * bone_count + joints).ravel()
-        skin = np.empty((2, 4, count * bone_count))
-        for part, share in enumerate((weight, weight * moves)):
-            for axis in range(4):
-                skin[part, axis] = np.bincount(slot, (share * rest[:, :, None, axis]).ravel(), count * bone_count)
-        self.point_skin = skin.reshape(2, 4, count, bone_count).transpose(0, 2, 3, 1).reshape(2, count, 4 * bone_count)
+        # entry (point, joint, axis) of each weight x rest coordinate, summed by one bincount per part
+        slot = ((np.arange(count)[:, None, None] * bone_count + joints)[..., None] * 4 + np.arange(4)).ravel()
+        self.point_skin = np.stack([np.bincount(slot, (share[..., None] * rest[:, :, None, :]).ravel(), count * bone_count * 4)
+                                    for share in (weight, weight * moves)]).reshape(2, count, 4 * bone_count)
         self.point_moving = (weight * moves).sum(axis=(1, 2))                    # moving weight sum
         self.point_weight = weight.sum(axis=(1, 2))                              # whole weight sum
 
@@ -434,11 +432,18 @@ class _FrameFit:
     def _tried(self, bone):
         return self.dirty[bone] and self.starts[bone + 1] > self.starts[bone]
 
-    def rotate_component(self, component):
-        """Algorithm 1: bones root-most first, passes until no bone rotated."""
+    def _order(self, component):
+        """The component's bones Algorithm 1 may turn, root-most first (ties by index)."""
         model = self.model
         bones = np.flatnonzero((model.components == component) & self.rotatable)
-        bones = bones[np.lexsort((bones, model.depth[bones]))]
+        return bones[np.lexsort((bones, model.depth[bones]))]
+
+    def rotate_component(self, component, upcoming=()):
+        """Algorithm 1: bones root-most first, passes until no bone rotated. upcoming: the
+        components rotated next, whose first bones are evaluated ahead with this one's."""
+        model = self.model
+        bones = self._order(component)
+        ahead = [self._order(c) for c in upcoming]
         for pass_index in range(self.settings.max_passes):
             if pass_index and self.settings.refresh == "pass":
                 self.refresh()
@@ -453,7 +458,9 @@ class _FrameFit:
                     # next one even if it would (most bones do not move); a bone that moves drops
                     # what it affects, so what is used is never stale
                     later = [b for b in bones[index + 1:] if self._tried(b)]
-                    self.prepare([bone] + [b for i, b in enumerate(later) if i == 0 or not model.affected[bone, b]])
+                    later = [b for i, b in enumerate(later) if i == 0 or not model.affected[bone, b]]
+                    firsts = [next((b for b in order if self._tried(b)), None) for order in ahead]
+                    self.prepare([bone] + later + [b for b in firsts if b is not None and not model.affected[bone, b]])
                 rotated |= self.step_bone(bone)
             if not rotated:
                 break
@@ -543,8 +550,8 @@ class _FrameFit:
                 before = self.torso_cost()
                 self.translation_step(1, before, self.torso_cost_moved)
                 self.rotate_component(TORSO)
-                for component in others:
-                    self.rotate_component(component)
+                for index, component in enumerate(others):
+                    self.rotate_component(component, others[index + 1:])
                 if not self.torso_cost() < before - settings.tie_px:
                     break
             if not moved_x:
