@@ -1,4 +1,4 @@
-"""Segmentation benchmark on DAVIS 2016 (dog, dog-agility): J per sequence and per frame, speed, memory.
+"""Segmentation benchmark on DAVIS 2016 (dog, dog-agility, horsejump-high): J per sequence and per frame, speed, memory.
 
 Protocol (issue 3): key frame 0 from the ground truth, propagate with no other help, score every
 later frame with IoU (DAVIS "J"). Then with one correction every 20 frames, simulated two ways
@@ -8,8 +8,13 @@ mask is corrected with keep/remove strokes (dabs of 4 px radius on the interior 
 or wrongly included region larger than 50 px, at most 3 per region, placed from the ground
 truth) and re-propagated from there. Speed: the whole loop (JPEG decode + segmentation) at
 854x480, OpenCV on one thread and on all threads, wall clock and process CPU time.
+horsejump-high is not used for tuning: it checks that a change is not fitted to the dogs.
+Propagation is chaotic (a small change early moves every later frame), so `--seeds N` repeats
+the first-mask-only run with N seeds of the colour models' sampling and k-means and prints the
+mean and range; a change smaller than that range is noise.
 
-    .venv/bin/python -m bench.segmentation [--json out.json] [--sequences dog dog-agility]
+    .venv/bin/python -m bench.segmentation [--json out.json] [--sequences dog dog-agility horsejump-high]
+        [--seeds 3]
 """
 
 import argparse
@@ -20,6 +25,8 @@ import time
 from pathlib import Path
 
 import cv2
+import dataclasses
+
 import numpy as np
 
 from contour_mocap.core.frames import FrameSource
@@ -136,8 +143,10 @@ def memory_with_length(sequence, repeats=4, settings=SegmentSettings()):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="write the figures to this file")
-    parser.add_argument("--sequences", nargs="+", default=["dog", "dog-agility"])
+    parser.add_argument("--sequences", nargs="+", default=["dog", "dog-agility", "horsejump-high"])
     parser.add_argument("--work-scale", type=float, default=SegmentSettings().work_scale)
+    parser.add_argument("--seeds", type=int, default=1,
+                        help="repeat the first-mask-only run with this many seeds (mean and range)")
     args = parser.parse_args(argv)
     settings = SegmentSettings(work_scale=args.work_scale)
     all_threads = cv2.getNumThreads()
@@ -145,6 +154,10 @@ def main(argv=None):
     for sequence in args.sequences:
         cv2.setNumThreads(1)
         per_frame, seconds, count, flagged = run(sequence, 0, settings)
+        seeded = [float(np.mean(list(per_frame.values())))]
+        for seed in range(1, args.seeds):
+            other, _, _, _ = run(sequence, 0, dataclasses.replace(settings, seed=seed))
+            seeded.append(float(np.mean(list(other.values()))))
         corrected, _, _, flagged_corrected = run(sequence, 20, settings)
         stroked = run_with_strokes(sequence, 20, settings)
         one_wall, one_cpu = speed(sequence, 1, settings)
@@ -152,6 +165,7 @@ def main(argv=None):
         figures = {
             "frames": count,
             "mean_j": float(np.mean(list(per_frame.values()))),
+            "mean_j_by_seed": seeded,
             "mean_j_corrected_every_20": float(np.mean(list(corrected.values()))),
             "mean_j_strokes_every_20": float(np.mean(list(stroked.values()))),
             "per_frame_j": {str(k): round(v, 4) for k, v in per_frame.items()},
@@ -169,6 +183,8 @@ def main(argv=None):
         print(f"{sequence}: mean J {figures['mean_j']:.3f}; one correction every 20 frames: "
               f"{figures['mean_j_corrected_every_20']:.3f} (ground-truth mask), "
               f"{figures['mean_j_strokes_every_20']:.3f} (strokes); flagged {flagged}")
+        if len(seeded) > 1:
+            print(f"  mean J over {len(seeded)} seeds: {np.mean(seeded):.3f} ({min(seeded):.3f}-{max(seeded):.3f})")
         print(f"  speed: {one_wall:.1f} fps one thread ({one_cpu:.1f} by CPU time), "
               f"{all_wall:.1f} fps {all_threads} threads ({all_cpu:.1f} by CPU time)")
         print("  per-frame J:           " + " ".join(f"{v:.2f}" for v in per_frame.values()))

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from .errors import InputError
-from .segment_colour import ColourModel, fit_gmm
+from .segment_colour import RNG_SEED, ColourModel, fit_gmm
 from .segment_flow import MaskWarper
 
 
@@ -40,6 +40,7 @@ class SegmentSettings:
     relocate: bool = True           # shift the moved mask onto the key frames' colours if clearly better
     relocate_reach: float = 16.0    # px searched around the moved mask, plus twice the speed
     relocate_margin: float = 0.02   # agreement gain (per mask pixel, -1..1 scale) needed to move
+    seed: int = RNG_SEED            # of the colour models' sampling and k-means: same seed, same masks
 
     def __post_init__(self):
         if not 0.1 <= self.work_scale <= 1.0:
@@ -128,7 +129,7 @@ def cut(image, prior, colour, settings, speed=0.0):
     if sure.sum() < 8:  # the band fills the frame: no background to learn from
         return None
     features = colour.features(crop)
-    background_gmm = fit_gmm(features[sure])
+    background_gmm = fit_gmm(features[sure], seed=settings.seed)
     try:
         cv2.grabCut(features, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
     except cv2.error:  # a degenerate colour model (GrabCut asserts on it): no cut for this frame
@@ -233,7 +234,7 @@ class Propagator:
         self.work_shape = (max(int(round(height * settings.work_scale)), 8),
                            max(int(round(width * settings.work_scale)), 8))
         self._warper = MaskWarper(self.work_shape, settings.flow_preset)
-        self._colour = ColourModel()
+        self._colour = ColourModel(settings.seed)
         self._grey = None
         self._mask = None       # float32 0..1, working scale
         self._excluded = None   # float32 0..1, working scale

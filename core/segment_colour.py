@@ -84,7 +84,8 @@ class ColourModel:
     showed (motion blur mixing coat and grass) leans mildly towards the subject.
     """
 
-    def __init__(self):
+    def __init__(self, seed=RNG_SEED):
+        self._seed = seed
         self._subject = np.zeros(_BINS ** 3)
         self._background = np.zeros(_BINS ** 3)
         self._prior = None  # count every bin starts from
@@ -104,12 +105,12 @@ class ColourModel:
         ratio = np.log(subject / subject.sum()) - np.log(background / background.sum())
         self.log_ratio_table = ratio.astype(np.float32)
         pixels = image[mask]
-        rng = np.random.default_rng(RNG_SEED + len(self._samples))
+        rng = np.random.default_rng(self._seed + len(self._samples))
         if len(pixels) > _SAMPLES:
             pixels = pixels[rng.choice(len(pixels), _SAMPLES, replace=False)]
         self._samples.append(pixels)
         pool = np.concatenate(self._samples)[:, None, :]  # features of every key's samples under
-        self.subject_gmm = fit_gmm(self.features(pool), seed=RNG_SEED)  # the ratio as it is now
+        self.subject_gmm = fit_gmm(self.features(pool), seed=self._seed)  # the ratio as it is now
 
     def features(self, image):
         """The image as GrabCut sees it: lightness, the key frames' log ratio, blue-yellow.
