@@ -75,10 +75,13 @@ def correct_mask(image, mask, keep=None, remove=None, band=24):
     labels = np.full(mask.shape, cv2.GC_BGD, np.uint8)
     labels[near] = cv2.GC_PR_BGD
     labels[mask] = cv2.GC_PR_FGD
-    return _grabcut(image, labels, keep, remove)
+    return _grabcut(image, labels, keep, remove, approved=mask)
 
 
-def _grabcut(image, labels, keep, remove):
+def _grabcut(image, labels, keep, remove, approved=None):
+    """GrabCut from `labels` with the strokes as sure labels. Pieces of the cut stay when they
+    hold a keep stroke or lie mostly within `approved` (a correction's current mask: the artist
+    drew strokes only where it was wrong); without either, only the largest piece stays."""
     if keep is not None:
         labels[keep] = cv2.GC_FGD
     if remove is not None:
@@ -103,8 +106,21 @@ def _grabcut(image, labels, keep, remove):
         raise InputError(f"GrabCut cannot cut this frame from the box or strokes ({error.err})") from error
     result = np.zeros(labels.shape, bool)
     result[y0:y1, x0:x1] = (crop_labels == cv2.GC_FGD) | (crop_labels == cv2.GC_PR_FGD)
-    anchor = keep if keep is not None and keep.any() else result
-    result = clean(result, anchor, SegmentSettings(keep="largest" if anchor is result else "overlapping"))
-    if keep is not None:
+    has_keep = keep is not None and keep.any()
+    if approved is not None:
+        kept = clean(result, approved | keep if has_keep else approved, SegmentSettings())
+        result = kept | _pieces_touching(result, keep) if has_keep else kept
+    elif has_keep:
+        result = clean(result, keep, SegmentSettings())
+    else:
+        result = clean(result, result, SegmentSettings(keep="largest"))
+    if has_keep:
         result |= keep
     return check_key_mask(result, labels.shape, "the mask cut from the box or strokes")
+
+
+def _pieces_touching(mask, strokes):
+    """The connected pieces of `mask` that hold a stroke pixel."""
+    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    touched = np.unique(labels[strokes & mask])
+    return np.isin(labels, touched[touched > 0])
