@@ -337,8 +337,16 @@ class _FrameFit:
         bones = [b for b in bones if b not in self.prepared]
         if not bones:
             return
-        self._prepare_images(bones)
+        # a bone with no side valid on the previous frame, or seen end-on, takes no step whatever
+        # its E: it needs no evaluation
         signs = self._axis_signs(bones, np.zeros(len(bones)))
+        able = np.array([sign != 0 and any(self.previous_rows[2][b]) for b, sign in zip(bones, signs)])
+        for bone in np.array(bones)[~able]:
+            self.prepared[bone] = {"errors": None, "side": None, "angle": 0.0}
+        bones, signs = [b for b, keep in zip(bones, able) if keep], signs[able]
+        if not bones:
+            return
+        self._prepare_images(bones)
         rows = self._rotated_errors(np.repeat(bones, 3), np.tile([0.0, self.step, -self.step], len(bones)))
         for index, (bone, sign) in enumerate(zip(bones, signs)):
             errors, turned = rows[3 * index], {self.step: rows[3 * index + 1], -self.step: rows[3 * index + 2]}
