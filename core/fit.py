@@ -39,7 +39,12 @@ class FitSettings:
     rotate_bones: bool = True
     try_both_facings: bool = True       # test the model facing both ways along the plane's x axis
     working_height: int = 240           # px: the image is evaluated at this height (if smaller) for speed
-    refine_iterations: int = 24         # Levenberg-Marquardt steps of the last stage (0: none)
+    refine_iterations: int = 24         # Levenberg-Marquardt steps of each refinement (0: none)
+
+    @property
+    def progress_steps(self):
+        """Pattern-search rounds at most (the progress bar's length)."""
+        return self.rounds * (3 if self.fit_bone_scales else 2)
 
 
 @dataclass
@@ -120,11 +125,13 @@ class _Search:
             (lambda s, step: _move_all(s, _about(_centre(s), np.eye(3) * np.exp(step))), settings.scale_step),
         ]
         in_component = model.components >= 0
+        self.global_moves = list(range(len(self.moves)))
         if settings.rotate_bones:
             for bone in np.argsort(model.depth, kind="stable"):
                 if in_component[bone] and not skeleton.locked[bone] and model.parents[bone] >= 0 \
                         and bone not in model.followers:
                     self.moves.append((lambda s, step, b=int(bone): s.rotate(b, normal, step), settings.angle_step))
+        self.rotation_moves = list(range(len(self.global_moves), len(self.moves)))
         self.scale_log = {}
         if settings.fit_bone_scales:
             seen = set()
@@ -137,6 +144,7 @@ class _Search:
                     self.scale_log[pair] = 0.0
                     self.moves.append((lambda s, step, p=pair: self._scale_pair(s, p, step), settings.scale_step))
         self.limit = np.log(settings.max_bone_scale)
+        self.scale_moves = list(range(len(self.global_moves) + len(self.rotation_moves), len(self.moves)))
 
     def _scale_pair(self, state, pair, step):
         new = self.scale_log[pair] + step
@@ -146,17 +154,12 @@ class _Search:
         _scale_bones(state, list(pair), np.exp(step))
         return True
 
-    def run(self, progress=None):
-        """Global placement first, then every move with fresh steps, so bone moves are not
-        starved while the model is still misplaced. A step grows after a success and halves
-        after a failure."""
-        history = [self.cost(self.state)]
-        global_moves = list(range(4))
-        stages = [(global_moves, self.settings.rounds), (list(range(len(self.moves))), self.settings.rounds)]
-        done = 0
-        for moves, rounds in stages:
-            self._search(moves, rounds, history, progress, done)
-            done += rounds
+    def run(self, stages, history, progress=None):
+        """Pattern search over each stage's moves in turn, each with fresh steps; a step grows
+        after a success and halves after a failure. stages: lists of move-group names."""
+        for names in stages:
+            moves = [k for name in names for k in getattr(self, f"{name}_moves")]
+            self._search(moves, self.settings.rounds, history, progress, len(history) - 1)
         return history
 
     def _search(self, moves, rounds, history, progress, done):
@@ -164,7 +167,7 @@ class _Search:
         first = np.array([self.moves[k][1] for k in moves])
         steps = first.copy()
         best = history[-1]
-        total = 2 * settings.rounds
+        total = settings.progress_steps
         for round_index in range(rounds):
             for slot, k in enumerate(moves):
                 if steps[slot] < first[slot] * settings.min_step_fraction:
@@ -185,7 +188,7 @@ class _Search:
                 steps[slot] = min(steps[slot] * 1.5, 2 * first[slot]) if improved else steps[slot] * 0.5
             history.append(best)
             if progress is not None:
-                progress(done + round_index + 1, total)
+                progress(min(done + round_index + 1, total), total)
             if (steps < first * settings.min_step_fraction).all():
                 break
 
@@ -276,13 +279,26 @@ def fit_initial_pose(model, mask, P, subject_frame, *, start_basis=None, pins=()
     _, state = min(candidates, key=lambda item: item[0])
 
     height = float(np.ptp(state.world[:, :3, 3] @ plane_axes[:, 1]) + 1e-9)
-    history = _Search(state, cost, settings, plane_axes, height).run(progress)
-    if settings.refine_iterations > 0:
-        refined = _refine(model, state.basis, mask, P, subject_frame, pins, settings.refine_iterations)
-        candidate = PoseState(model, refined)
-        if cost(candidate) < history[-1]:
-            state = candidate
-            history.append(cost(candidate))
+    search = _Search(state, cost, settings, plane_axes, height)
+    history = [cost(state)]
+
+    def refine():
+        """The contour fit from the search's pose, kept when the fit's own cost falls."""
+        if settings.refine_iterations > 0:
+            candidate = PoseState(model, _refine(model, search.state.basis, mask, P, subject_frame, pins,
+                                                 settings.refine_iterations))
+            if cost(candidate) < history[-1]:
+                search.state = candidate
+                history.append(cost(candidate))
+
+    # placement, then the pose, refined; bone scales only once the pose is as good as it gets,
+    # so a rig that matches the animal keeps its proportions
+    search.run([["global"], ["global", "rotation"]], history, progress)
+    refine()
+    if settings.fit_bone_scales:
+        search.run([["rotation", "scale"]], history, progress)
+        refine()
+    state = search.state
 
     silhouette = silhouette_of(model, state.world, P, mask.shape)
     union = np.count_nonzero(silhouette | mask)

@@ -137,7 +137,7 @@ class CONTOUR_MOCAP_OT_fit_initial_pose(bpy.types.Operator):
             start = current_basis(context, capture.armature, skeleton, frame)
             pins = pins_from_tracks(capture.clip, frame, skeleton) if self.use_pins else []
             settings = FitSettings(inside_margin=self.inside_margin, fit_bone_scales=self.fit_bone_scales)
-            wm.progress_begin(0, 2 * settings.rounds)
+            wm.progress_begin(0, settings.progress_steps)
             try:
                 result = fit_initial_pose(capture.model, mask, P, capture.subject_frame, start_basis=start,
                                           pins=pins, settings=settings, progress=lambda i, n: wm.progress_update(i))
