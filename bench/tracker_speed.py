@@ -3,9 +3,10 @@
 The Quaternius Husky (3,937 vertices, 49 bones) walks by its own Walk action plus a forward
 travel of 2 % of its length per frame; each frame's subject mask is its silhouette rasterized at
 854x480 through a fixed side-on camera. The tracker starts from the true first pose. Prints the
-frame rate, where the time goes (counts per frame, cost of one outline refresh and of one bone's
-error evaluation, cProfile's top functions) and the accuracy (silhouette IoU, in-plane
-joint-angle error), next to simply holding the first pose.
+frame rate in wall-clock and CPU time, where the time goes (counts per frame, cost of one outline
+refresh, of one bone's error evaluation and of one batch of Algorithm 1, cProfile's top
+functions) and the accuracy (silhouette IoU, in-plane joint-angle error), next to simply holding
+the first pose.
 
     .venv/bin/python -m bench.tracker_speed [--frames 36] [--profile] [--setting name=value ...]
 """
@@ -77,8 +78,14 @@ def main(argv=None):
     for _ in range(200):
         fit.evaluate(fit.points_of(leg))
     evaluate_ms = (time.perf_counter() - started) / 200 * 1e3
+    started = time.perf_counter()
+    for _ in range(200):
+        fit.prepared.clear()
+        fit.prepare([leg])
+    prepare_ms = (time.perf_counter() - started) / 200 * 1e3
     print(f"one outline refresh {refresh_ms:.2f} ms ({len(fit.point_bone)} contour points); "
-          f"one bone's E_p/E_n ({fit.starts[leg + 1] - fit.starts[leg]} points) {evaluate_ms:.3f} ms")
+          f"one bone's E_p/E_n ({fit.starts[leg + 1] - fit.starts[leg]} points) {evaluate_ms:.3f} ms; "
+          f"its E and one step either way (one batch) {prepare_ms:.3f} ms")
 
     profiler = cProfile.Profile() if args.profile else None
     if profiler:
