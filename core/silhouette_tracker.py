@@ -14,11 +14,14 @@ temporal prior: smooth, yet without lag, since the prior is centred on the predi
 rather than on the previous pose). Jacobians are analytic (core.joint_increment).
 
 Hard constraints: locked bones are no freedoms at all; a step that breaks a joint limit is
-halved for the offending bones until it holds (or dropped). Legs of a left/right pair that
-overlap in the image are re-fitted from the swapped hypothesis (their joint angles exchanged)
-and the better fit is kept; how close the two came lowers the frame's confidence. Optional
-freedoms: root yaw (about subject y) and leg abduction (about subject x), both off by default;
-the tail is tracked unless `track_tail` is off.
+halved for the offending bones until it holds (or dropped, and the bone held for the rest of
+the solve). Legs of a left/right pair that overlap in the image are re-fitted from the swapped
+hypothesis (their joint angles exchanged) and the better fit is kept; how close the two came
+lowers the frame's confidence. Out of the plane: root yaw (about subject y, on by default),
+root depth (along subject z, held near the Subject Plane; off) and leg abduction (about
+subject x; off); the tail is tracked unless `track_tail` is off. Before the fit, the whole body
+is shifted to where its silhouette overlaps the mask best (fast subjects); joint pins, when the
+artist gives them, are soft residuals.
 
 Same entry points as core.paper_tracker: start_tracking(...) -> state, track_frame(...) ->
 result with .basis, .fit_score, .component_valid, .state, plus .confidence and .flagged.
