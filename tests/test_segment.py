@@ -18,7 +18,7 @@ from contour_mocap.core.segment_run import SegmentRun
 from conftest import REPO, data_path
 
 # Generous floors (bench/segmentation.py prints the real figures): regressions fail, noise does not.
-FLOORS = {"dog": 0.8, "dog-agility": 0.7}
+FLOORS = {"dog": 0.85, "dog-agility": 0.75}
 
 
 def frames_dir(sequence):
@@ -111,6 +111,20 @@ def test_keep_strokes_correct_an_eroded_mask():
     keep = rasterize_strokes(gt.shape, [p[None] for p in skeleton_points[::40]], 6) & gt
     fixed = correct_mask(image, shrunk, keep=keep)
     assert jaccard(fixed, gt) > jaccard(shrunk, gt) + 0.1
+
+
+def test_a_keep_stroke_apart_from_the_subject_keeps_the_subject():
+    # The artist marks a second piece (far from the dog) as subject: the dog, which the strokes do
+    # not touch, must stay (it did not: only pieces overlapping keep strokes were kept).
+    image = cv2.imread(str(frames_dir("dog") / "00000.jpg"))
+    gt = truth("dog", "00000")
+    keep = np.zeros(gt.shape, np.uint8)
+    cv2.circle(keep, (700, 400), 6, 1, -1)
+    keep = keep > 0
+    assert not (keep & gt).any()
+    fixed = correct_mask(image, gt, keep=keep)
+    assert (fixed & keep).sum() == keep.sum()
+    assert jaccard(fixed, gt) > 0.75
 
 
 def test_box_start_finds_the_dog():
