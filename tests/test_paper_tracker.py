@@ -116,3 +116,59 @@ def test_rasterized_silhouette_matches_blenders_render(blender, tmp_path):
     iou = silhouette_iou(rendered, masks[0])
     print(f"\nsilhouette IoU against Blender's render: {iou:.4f}")
     assert iou > 0.98
+
+
+def test_batched_algorithm_1_decides_as_one_step_at_a_time(blender, monkeypatch):
+    """The tracker judges a bone's steps in batched runs and evaluates ahead; the plain loop of
+    Algorithm 1 (evaluate, turn one step, evaluate again, undo on failure) must take the same steps."""
+    from contour_mocap.core import paper_tracker
+    from contour_mocap.core.contour_error import pick_side
+
+    class OneStepAtATime(paper_tracker._FrameFit):
+        def rotate_component(self, component, upcoming=()):
+            bones = self._order(component)
+            for _ in range(self.settings.max_passes):
+                rotated = False
+                for bone in bones:
+                    if self._tried(bone):
+                        rotated |= self.one_bone(bone)
+                if not rotated:
+                    break
+
+        def one_bone(self, bone):
+            def row():
+                errors = self.evaluate(self.points_of(bone))
+                return errors.e[bone].tolist(), errors.ed[bone].tolist(), errors.valid[bone].tolist()
+
+            errors = row()
+            side = pick_side(errors[0], errors[1], [a and b for a, b in zip(errors[2], self.previous_rows[2][bone])])
+            kept = 0
+            while side is not None:
+                angle = self._next_angle(bone, errors, side, self._axis_signs([bone], [0.0])[0],
+                                         self.total_rotation[bone])
+                undo = self.state.rotate(bone, self.axes[:, 2], angle) if angle else None
+                if undo is None:
+                    break
+                after = row()
+                judged = self._reduced(errors, after, bone, side, self.settings.previous_weight)
+                if judged is None:
+                    self.state.restore(undo)
+                    break
+                side, errors = judged, after
+                self.total_rotation[bone] += angle
+                self.pose_version += 1
+                kept += 1
+            self.counts["rotation_steps"] += kept
+            if kept:
+                self.dirty |= self.model.affected[bone]
+            self.dirty[bone] = False
+            return kept > 0
+
+    model, subject, P, truth, masks = _scene(blender, frames=4)
+    batched = track_sequence(model, truth[0], masks, [P] * 4, subject.matrix, TrackerSettings())
+    monkeypatch.setattr(paper_tracker, "_FrameFit", OneStepAtATime)
+    plain = track_sequence(model, truth[0], masks, [P] * 4, subject.matrix, TrackerSettings())
+    assert sum(r.counts["rotation_steps"] for r in plain[1:]) > 100
+    for a, b in zip(batched, plain):
+        assert a.counts["rotation_steps"] == b.counts["rotation_steps"]
+        assert np.allclose(a.basis, b.basis, atol=1e-9) and a.fit_score == b.fit_score
