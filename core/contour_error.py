@@ -168,11 +168,17 @@ def _side(cross):
 
 
 def feet_and_sides(points, j1, j2, child_j1, child_j2, has_child):
-    """feet() and sides(points, j1, j2) in one go, on (axis, segment, point) arrays so every
-    operation runs along the long point axis."""
+    """feet() and sides(points, j1, j2) in one go."""
+    return segment_feet_and_sides(points, np.stack([j1, j2, child_j1, child_j2], axis=1), has_child)
+
+
+def segment_feet_and_sides(points, segments, has_child):
+    """feet_and_sides with the four joints of each point as segments (n, 4, 2): j1, j2, child j1,
+    child j2. Works on (axis, segment, point) arrays so every operation runs along the long axis."""
     p = points.T[:, None]                                          # (2, 1, n)
-    a = np.stack([j1.T, child_j1.T], axis=1)                       # (2 axes, own / child, n)
-    ab = np.stack([j2.T, child_j2.T], axis=1) - a
+    joints = segments.transpose(2, 1, 0)                           # (2 axes, 4, n)
+    a = joints[:, 0::2]                                            # j1, child j1
+    ab = joints[:, 1::2] - a
     to_a = p - a
     length2 = ab[0] * ab[0] + ab[1] * ab[1]
     degenerate = length2 <= 0
@@ -181,9 +187,10 @@ def feet_and_sides(points, j1, j2, child_j1, child_j2, has_child):
     on = (u >= 0) & (u <= 1)
     on[1] &= has_child
     foot = a + u * ab
-    to_j2 = p[:, 0] - j2.T
+    j2 = joints[:, 1]
+    to_j2 = p[:, 0] - j2
     nearer = np.where(to_a[0, 0] * to_a[0, 0] + to_a[1, 0] * to_a[1, 0] <= to_j2[0] * to_j2[0] + to_j2[1] * to_j2[1],
-                      a[:, 0], j2.T)
+                      a[:, 0], j2)
     o = np.where(on[0], foot[:, 0], np.where(on[1], foot[:, 1], nearer))
     return o.T, _side(ab[0, 0] * to_a[1, 0] - ab[1, 0] * to_a[0, 0])
 

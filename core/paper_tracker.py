@@ -26,8 +26,8 @@ import numpy as np
 
 from .components import COMPONENT_NAMES, HEAD, LEGS, TAIL, TORSO
 from .contour_error import (
-    COMPONENT_BITS, ContourErrors, bone_errors, feet_and_sides, pick_side, ray_differences, rotation_direction,
-    scalar_distance_norm, subject_contour, torso_error,
+    COMPONENT_BITS, ContourErrors, bone_errors, pick_side, ray_differences, rotation_direction,
+    scalar_distance_norm, segment_feet_and_sides, subject_contour, torso_error,
 )
 from .errors import InputError
 from .metrics import silhouette_iou
@@ -183,7 +183,8 @@ class _FrameFit:
         rest = np.concatenate([model.rest_vertices[ends], np.ones((count, 2, 1))], axis=2)   # (n, 2, 4)
         # entry (point, joint, axis) of each weight x rest coordinate, summed by one bincount per part
         slot = ((np.arange(count)[:, None, None] * bone_count + joints)[..., None] * 4 + np.arange(4)).ravel()
-        self.point_skin = np.stack([np.bincount(slot, (share[..., None] * rest[:, :, None, :]).ravel(), count * bone_count * 4)
+        size = count * bone_count * 4
+        self.point_skin = np.stack([np.bincount(slot, (share[..., None] * rest[:, :, None, :]).ravel(), size)
                                     for share in (weight, weight * moves)]).reshape(2, count, 4 * bone_count)
         self.point_moving = (weight * moves).sum(axis=(1, 2))                    # moving weight sum
         self.point_weight = weight.sum(axis=(1, 2))                              # whole weight sum
@@ -208,7 +209,8 @@ class _FrameFit:
         if not moving:
             return h, None
         heads = self.state.world[self.point_bone[points], :3, 3]
-        return h, self.point_skin[1, points] @ (skinning @ self.spin.T) - self.point_moving[points, None] * (heads @ self.spin.T)
+        spin = self.point_skin[1, points] @ (skinning @ self.spin.T)
+        return h, spin - self.point_moving[points, None] * (heads @ self.spin.T)
 
     def _joints(self):
         """World heads and tails (2J, 3) at the current pose."""
@@ -225,8 +227,7 @@ class _FrameFit:
         settings = self.settings
         c = h[:, :2] / h[:, 2:]
         seg = (slot_seg[..., :2] / slot_seg[..., 2:])[slot]
-        o, side = feet_and_sides(c, seg[:, 0], seg[:, 1], seg[:, 2], seg[:, 3],
-                                 (self.model.fallback_child[slot_bones] >= 0)[slot])
+        o, side = segment_feet_and_sides(c, seg, (self.model.fallback_child[slot_bones] >= 0)[slot])
         bits = COMPONENT_BITS[self.model.components[slot_bones]][slot]
         d, found = ray_differences(c, o, bits, self.subject, ray_search=settings.ray_search_px,
                                    ray_step=settings.ray_step_px)
@@ -322,7 +323,8 @@ class _FrameFit:
 
     def _prepare_images(self, bones):
         """The image geometry of the bones' points at the current pose, one batch for all."""
-        points = np.concatenate([np.arange(self.starts[b], self.starts[b + 1]) for b in bones])
+        points = self.points_of(bones[0]) if len(bones) == 1 else \
+            np.concatenate([np.arange(self.starts[b], self.starts[b + 1]) for b in bones])
         h, spin = self._image_points(points, moving=True)
         offset = 0
         for bone in bones:

@@ -173,8 +173,8 @@ def _marched_every_sample(points, o, component_bits, subject, ray_search, ray_st
         for m in range(-steps, steps):
             a = np.floor(c + ray_step * m * direction).astype(int)
             b = np.floor(c + ray_step * (m + 1) * direction).astype(int)
-            inside_a = 0 <= a[0] < filled.shape[1] - 2 and 0 <= a[1] < filled.shape[0] - 2 and filled[a[1] + 1, a[0] + 1]
-            inside_b = 0 <= b[0] < filled.shape[1] - 2 and 0 <= b[1] < filled.shape[0] - 2 and filled[b[1] + 1, b[0] + 1]
+            inside_a, inside_b = (0 <= q[0] < filled.shape[1] - 2 and 0 <= q[1] < filled.shape[0] - 2
+                                  and filled[q[1] + 1, q[0] + 1] for q in (a, b))
             if inside_a == inside_b:
                 continue
             x, y = a if inside_a else b
