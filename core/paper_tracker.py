@@ -15,9 +15,12 @@ tail is left alone when `ignore_tail` (as in the paper).
 
 Speed: the model's outline is re-extracted (rasterized, traced, snapped to edges) only at the
 points `refresh` names; in between, each contour point keeps its mesh edge and position along it
-and is re-skinned exactly, so a step costs a few small array operations on one bone's points. A
-bone whose error inputs have not changed since its last failed step is not tried again (it would
-fail identically), which keeps Algorithm 1's repeat-until-no-change passes cheap and exact.
+and is re-skinned exactly (one matrix product). Turning a bone about subject z moves its points
+by two image-space terms (Rodrigues), so many candidate angles, and many bones, are evaluated in
+one batch: a bone's E with one step either way, the k-step poses of a run, the bones ahead in a
+pass. The decisions are walked one step at a time over those batches, so they are the ones the
+plain loop makes (docs/tracker.md, "Speed"). A bone whose error inputs have not changed since its
+last failed step is not tried again (it would fail identically).
 """
 
 from dataclasses import dataclass, field
@@ -363,7 +366,7 @@ class _FrameFit:
         one pose, its E evaluated in batches (k = 1, then 2-3, 4-7, ...), and walks them
         exactly as one step at a time would (reduction, side, Algorithm 2's direction and the
         axis sign rechecked after every step); a run ends where the direction would turn."""
-        previous, weight = self.previous, self.settings.previous_weight
+        weight = self.settings.previous_weight
         self.prepare([bone])
         entry = self.prepared[bone]
         errors, side, angle = entry["errors"], entry["side"], entry["angle"]

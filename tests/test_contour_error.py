@@ -12,7 +12,8 @@ import pytest
 from contour_mocap.core.components import HEAD, TORSO
 from contour_mocap.core.contour_error import (
     COMPONENT_BITS, NEGATIVE, POSITIVE, ContourErrors, bone_errors, choose_side, distance_norm, feet,
-    previous_distance, ray_differences, rotation_direction, sides, subject_contour, torso_error,
+    previous_distance, ray_differences, rotation_direction, scalar_distance_norm, sides, subject_contour,
+    torso_error,
 )
 
 SHAPE = (40, 80)
@@ -114,6 +115,10 @@ def test_distance_to_previous_frame_doubles_on_sign_flip():
     assert distance_norm(-1.0, 2.0, 2.0, 3.0) == 8.0
     assert distance_norm(-1.0, 2.0, 2.0, 3.0, weight=3.0) == 12.0
     assert distance_norm(0.0, 2.0, 2.0, 3.0) == 3.0        # e e' = 0 is no flip
+    # the plain-number form the tracker's bookkeeping uses is the same arithmetic
+    rng = np.random.default_rng(0)
+    for e, ed, e_previous, ed_previous in rng.normal(0, 5, (200, 4)):
+        assert scalar_distance_norm(e, ed, e_previous, ed_previous) == distance_norm(e, ed, e_previous, ed_previous)
 
 
 def _errors(e, ed, valid):
