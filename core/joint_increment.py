@@ -23,18 +23,20 @@ from .skeleton import forward_kinematics
 class Freedoms:
     """The increment's layout: rotations (bone, axis column of the subject frame), then root
     translation along subject x and y, then optional translation along subject z (towards or
-    away from a camera facing the plane: the subject grows or shrinks in the image), then
-    optional root yaw about subject y."""
+    away from a camera facing the plane: the subject grows or shrinks in the image), then the
+    optional whole-body turns about the root's head: tilt about subject z (in the plane: a dog
+    sitting up, rearing) and yaw about subject y."""
 
     bones: np.ndarray        # (R,) bone per rotation
     axes: np.ndarray         # (R,) 0, 1, 2: subject x, y or z
     translate: bool = True
     yaw: bool = False
     depth: bool = False
+    tilt: bool = False
 
     @property
     def size(self):
-        return len(self.bones) + 2 * self.translate + self.depth + self.yaw
+        return len(self.bones) + 2 * self.translate + self.depth + self.tilt + self.yaw
 
 
 def local_axis_rotations(world, bones, axes_world, angles):
@@ -77,12 +79,15 @@ def apply_increment(model, basis, world, freedoms, delta, subject_axes):
     if freedoms.depth:
         rigid[:3, 3] += subject_axes[:, 2] * delta[index]
         index += 1
-    if freedoms.yaw and delta[index]:
-        head = world[model.root_frames[0], :3, 3]
-        turn = np.eye(4)
-        turn[:3, :3] = axis_angle_matrix(subject_axes[:, 1], delta[index])
-        turn[:3, 3] = head - turn[:3, :3] @ head
-        rigid = rigid @ turn
+    head = world[model.root_frames[0], :3, 3]
+    for used, axis in ((freedoms.tilt, 2), (freedoms.yaw, 1)):
+        if used:
+            if delta[index]:
+                turn = np.eye(4)
+                turn[:3, :3] = axis_angle_matrix(subject_axes[:, axis], delta[index])
+                turn[:3, 3] = head - turn[:3, :3] @ head
+                rigid = rigid @ turn
+            index += 1
     return _with_followers(model, old_basis, basis, world, rigid)
 
 
@@ -140,9 +145,10 @@ def point_jacobian(model, world, freedoms, subject_axes, points, joints, coeffic
         columns.append(np.broadcast_to(subject_axes[:, :2].T, (n, 2, 3)))
     if freedoms.depth:
         columns.append(np.broadcast_to(subject_axes[:, 2], (n, 1, 3)))
-    if freedoms.yaw:
-        head = world[model.root_frames[0], :3, 3]
-        columns.append(np.cross(subject_axes[:, 1], position - head)[:, None])
+    head = world[model.root_frames[0], :3, 3]
+    for used, axis in ((freedoms.tilt, 2), (freedoms.yaw, 1)):
+        if used:
+            columns.append(np.cross(subject_axes[:, axis], position - head)[:, None])
     velocity = np.concatenate(columns, axis=1)                          # (n, N, 3)
     homogeneous = position @ P[:, :3].T + P[:, 3]
     w = homogeneous[:, 2]

@@ -17,7 +17,9 @@ Hard constraints: locked bones are no freedoms at all; a step that breaks a join
 halved for the offending bones until it holds (or dropped, and the bone held for the rest of
 the solve). Legs of a left/right pair that overlap in the image are re-fitted from the swapped
 hypothesis (their joint angles exchanged) and the better fit is kept; how close the two came
-lowers the frame's confidence. Out of the plane: root yaw (about subject y, on by default),
+lowers the frame's confidence. The whole body also turns in the plane about the root (tilt,
+about subject z: sitting up, rearing) when the rig's root bone carries no skin and so is no
+freedom of its own. Out of the plane: root yaw (about subject y, on by default),
 root depth (along subject z, held near the Subject Plane; off) and leg abduction (about
 subject x; off); the tail is tracked unless `track_tail` is off. Before the fit, the whole body
 is shifted to where its silhouette overlaps the mask best (fast subjects); joint pins, when the
@@ -66,6 +68,7 @@ class SilhouetteTrackerSettings:
     track_tail: bool = True             # the paper leaves the tail out; here it is tracked
     root_yaw: bool = True               # out of plane: turn about subject y
     prior_yaw_deg: float = 20.0         # sigma of the root's yaw away from the prediction
+    root_tilt: bool = True              # in the plane: the whole body turns about subject z (when no bone can)
     root_depth: bool = False            # out of plane: move along subject z (nearer or farther)
     prior_depth: float = 0.05           # sigma of that move, as a share of the distance to the camera
     plane_depth: float = 0.2            # sigma of the body's distance from the Subject Plane, same unit
@@ -128,7 +131,9 @@ def freedoms_of(model, settings):
                 tops.append(members[np.argmin(model.depth[members])])
         bones = np.concatenate([bones, tops]).astype(np.int64)
         axes = np.concatenate([axes, np.zeros(len(tops), np.int64)])
-    return Freedoms(bones, axes, True, settings.root_yaw, settings.root_depth)
+    # a rig whose root bone carries skin already turns the body in the plane through that bone
+    root_turns = np.any((bones == model.root_frames[0]) & (axes == 2))
+    return Freedoms(bones, axes, True, settings.root_yaw, settings.root_depth, settings.root_tilt and not root_turns)
 
 
 def _matrix(value):
@@ -307,7 +312,7 @@ class _FrameFit:
                 row = len(f.bones) + 2
                 sigma[row] = settings.prior_depth * distance
         if f.yaw:
-            sigma[-1] = np.radians(settings.prior_yaw_deg)
+            sigma[-1] = np.radians(settings.prior_yaw_deg)     # yaw is the last freedom; tilt keeps prior_deg
         inverse_var = 1.0 / sigma ** 2
         if f.translate and f.depth:
             # two quadratics on the depth step t: (t / sigma)^2 + ((offset + t) / anchor)^2

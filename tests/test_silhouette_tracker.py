@@ -135,7 +135,8 @@ def test_jacobian_matches_finite_differences(gallop):
     model, bases, projections, masks = gallop
     settings = silhouette_tracker.SilhouetteTrackerSettings(root_yaw=True, root_depth=True, leg_abduction=True)
     fit = silhouette_tracker._FrameFit(model, masks[1], projections[1], SUBJECT, settings)
-    assert fit.freedoms.depth and fit.freedoms.yaw
+    # the whole-body turns in and out of the plane and the depth all get a column checked
+    fit.freedoms = silhouette_tracker.Freedoms(fit.freedoms.bones, fit.freedoms.axes, True, True, True, True)
     world = fit.world_of(bases[1])
     vertices = np.arange(0, len(model.rest_vertices), 11)
     joints, coefficients = model.skin.joints[vertices], model.weights[vertices]
