@@ -142,6 +142,15 @@ def _matrix(value):
     return np.asarray(matrix, np.float64)
 
 
+def _huber_normal_equations(r, rows, k):
+    """Huber cost (scale k) of residuals r and its Gauss-Newton normal equations (H, g) for
+    their derivative rows, the weights fixed at the current residuals (IRLS)."""
+    a = np.abs(r)
+    w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
+    cost = float(np.where(a <= k, 0.5 * r * r, k * (a - 0.5 * k)).sum())
+    return cost, (rows.T * w) @ rows, (rows.T * w) @ r
+
+
 class _Linearization:
     """Residuals and normal equations of the data term at one pose."""
 
@@ -202,24 +211,14 @@ class _Linearization:
             r_s, use_s, rows_s, nearest = np.zeros(0), np.zeros(0, bool), np.zeros((0, fit.freedoms.size)), np.zeros(0, int)
         self.r_m, self.use_m, self.r_s, self.use_s, self.nearest = r_m, use_m, r_s, use_s, nearest
         n_m, n_s = max(np.count_nonzero(use_m), 1), max(np.count_nonzero(use_s), 1)
-        cost, H, g = 0.0, 0.0, 0.0
-        for r, use, rows, weight in ((r_m, use_m, rows_m, 1.0 / n_m), (r_s, use_s, rows_s, settings.subject_weight / n_s)):
-            r, rows = r[use], rows[use]
-            a = np.abs(r)
-            k = settings.robust_px
-            w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
-            cost += weight * float(np.where(a <= k, 0.5 * r * r, k * (a - 0.5 * k)).sum())
-            H = H + weight * (rows.T * w) @ rows
-            g = g + weight * (rows.T * w) @ r
+        terms = [(r_m[use_m], rows_m[use_m], 1.0 / n_m), (r_s[use_s], rows_s[use_s], settings.subject_weight / n_s)]
         if fit.pins is not None:
             r_p, rows_p = self._pin_residuals(fit)
-            weight = settings.pin_weight / max(len(r_p), 1)
-            a = np.abs(r_p)
-            k = settings.robust_px
-            w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
-            cost += weight * float(np.where(a <= k, 0.5 * r_p * r_p, k * (a - 0.5 * k)).sum())
-            H = H + weight * (rows_p.T * w) @ rows_p
-            g = g + weight * (rows_p.T * w) @ r_p
+            terms.append((r_p, rows_p, settings.pin_weight / max(len(r_p), 1)))
+        cost, H, g = 0.0, 0.0, 0.0
+        for r, rows, weight in terms:
+            term_cost, term_H, term_g = _huber_normal_equations(r, rows, settings.robust_px)
+            cost, H, g = cost + weight * term_cost, H + weight * term_H, g + weight * term_g
         self.cost, self.H, self.g = cost, H, g
         self.inliers = np.count_nonzero(use_m) + np.count_nonzero(use_s)
 
