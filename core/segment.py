@@ -32,6 +32,8 @@ class SegmentSettings:
     crop_margin: float = 24.0       # sure background kept around the band (the background's colours)
     keep: str = "overlapping"       # "overlapping": pieces mostly inside the moved mask; "largest"
     anchor_radius: float = 4.0      # pieces of the cut mostly within this of the moved mask stay
+    thin_width: int = 3             # working px: parts of the cut thinner than this are appendages ...
+    thin_reach: int = 3             # ... kept only within this many working px of the thicker body
     fill_holes: bool = True
     max_hole_fraction: float = 0.02  # holes larger than this fraction of the frame stay open
     lost_shrink: float = 0.3        # cut smaller than this fraction of the moved mask: lost
@@ -170,6 +172,24 @@ def _shifted(image, shift):
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
+def trim_thin(mask, width, reach):
+    """`mask` without its parts thinner than `width` px that lie further than `reach` px from
+    the thicker body (pixels of the mask's own scale; a width below 2 trims nothing).
+
+    At the working scale a part one or two pixels thick is made of mixed pixels (an edge's
+    anti-aliasing, a blurred boundary between two background colours) that can look like the
+    subject; attached to the silhouette it survives the clean-up, and since the next frame's
+    band follows the carried mask, it grows by a band's width every frame (a strip along the
+    horizon across the whole frame). Real thin parts (legs, tail, ears) are thicker than that
+    at the working scale, or end within `reach` of the body.
+    """
+    if width < 2:
+        return mask
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (width, width))
+    body = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, kernel)
+    return mask & (cv2.dilate(body, _disc(reach)) > 0)
+
+
 def clean(mask, anchor, settings):
     """Drop specks and pieces away from `anchor` (bool), fill small holes."""
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
@@ -305,6 +325,7 @@ class Propagator:
                 result = prior
                 reason = "GrabCut could not cut this frame: the moved mask was kept"
             anchor = cv2.dilate(prior.astype(np.uint8), _disc(self.settings.work(self.settings.anchor_radius))) > 0
+            result = trim_thin(result, self.settings.thin_width, self.settings.thin_reach)
             result = clean(result, anchor, self.settings)
             reason = reason or lost_reason(result, prior, self.work_shape, self._key_area, self.settings)
             if reason.startswith("subject lost"):
