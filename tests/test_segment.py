@@ -10,12 +10,12 @@ import pytest
 
 from contour_mocap.core.errors import InputError
 from contour_mocap.core.frames import FrameSource
-from contour_mocap.core.segment import SegmentSettings, check_key_mask, propagate
+from contour_mocap.core.segment import SegmentSettings, check_key_mask, propagate, trim_thin
 from contour_mocap.core.segment_cache import MaskCache
 from contour_mocap.core.segment_init import correct_mask, mask_from_box, rasterize_strokes
 from contour_mocap.core.segment_run import SegmentRun
 
-from conftest import REPO, data_path
+from conftest import DATA, REPO, data_path, ensure_registered
 
 # Generous floors (bench/segmentation.py prints the real figures): regressions fail, noise does not.
 FLOORS = {"dog": 0.85, "dog-agility": 0.75}
@@ -253,3 +253,53 @@ def test_a_subject_leaving_the_frame_is_flagged():
     assert [r.flagged for r in results[:4]] == [False] * 4
     assert "leaving the frame" in " ".join(r.flag for r in results[5:9])
     assert all(r.flag.startswith("subject lost") and not r.mask.any() for r in results[10:])
+
+
+def _working_scale(mask, settings=SegmentSettings()):
+    size = (round(mask.shape[1] * settings.work_scale), round(mask.shape[0] * settings.work_scale))
+    return cv2.resize(mask.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
+
+
+def test_trimming_thin_parts_keeps_thin_legs_and_drops_a_one_pixel_strip():
+    """dog-agility's thin, blurred legs at the working scale survive; a line one pixel thick
+    attached to the dog (an edge's mixed pixels) is cut back to within reach of the body."""
+    settings = SegmentSettings()
+    source = FrameSource(frames_dir("dog-agility"))
+    for name in source.names[::4]:
+        mask = _working_scale(truth("dog-agility", name))
+        kept = trim_thin(mask, settings.thin_width, settings.thin_reach)
+        assert not (kept & ~mask).any()
+        assert kept.sum() >= 0.995 * mask.sum()
+        ys, xs = np.nonzero(mask)
+        strip = mask.copy()
+        strip[int(np.median(ys)), :] = True  # through the body, across the whole frame
+        trimmed = trim_thin(strip, settings.thin_width, settings.thin_reach)
+        cols = np.flatnonzero(trimmed.any(axis=0))
+        assert cols[0] >= xs.min() - settings.thin_reach - 1 and cols[-1] <= xs.max() + settings.thin_reach + 1
+
+
+@pytest.fixture(scope="module")
+def demo_footage(tmp_path_factory):
+    """30 frames of the demo footage (the default dog before a horizon) at full size, rendered here."""
+    from contour_mocap.bench import datasets
+
+    ensure_registered()
+    return datasets.build("demo", tmp_path_factory.mktemp("segment_demo"), DATA, 30, (854, 480))
+
+
+def test_the_cut_does_not_creep_along_the_horizon(demo_footage):
+    """The anti-aliased horizon is greyish like the dog: without trimming thin parts, a strip
+    along it grew from the dog's back by a band's width every frame (here up to 1214 pixels
+    further than 5 % of the frame from the dog, mean J 0.947)."""
+    images = [demo_footage.read_image(i) for i in range(len(demo_footage))]
+    truths = [demo_footage.read_mask(i) for i in range(len(demo_footage))]
+    scores, far = [], []
+    for result in propagate(enumerate(images), {0: truths[0]}):
+        if result.key:
+            continue
+        gt = truths[result.index]
+        distance = cv2.distanceTransform((~gt).astype(np.uint8), cv2.DIST_L2, 5)
+        far.append(int((result.mask & (distance > 0.05 * max(gt.shape))).sum()))
+        scores.append(jaccard(result.mask, gt))
+    assert max(far) <= 50, far
+    assert np.mean(scores) >= 0.93
