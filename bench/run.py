@@ -40,8 +40,8 @@ def add_arguments(parser):
     parser.add_argument("--solver", help="tracker to run, one of bench.pipeline.SOLVERS (default: the pipeline's own)")
     parser.add_argument("--no-turns", dest="turns", action="store_false",
                         help="Track Forward without the Turns option (silhouette tracker)")
-    parser.add_argument("--depth", action="store_true",
-                        help="Track Forward with the Nearer / Farther option (silhouette tracker)")
+    parser.add_argument("--no-depth", dest="depth", action="store_false",
+                        help="Track Forward without the Nearer / Farther option (silhouette tracker)")
 
 
 def default_reference(dataset):

@@ -5,7 +5,7 @@ memory), results written as JSON to bench_out/ and as the table in docs/benchmar
 
 Every dataset runs once per tracker (bench.pipeline.SOLVERS), so the paper's tracker and the
 alternatives sit side by side in one table, and once more with the silhouette tracker's
-Nearer / Farther option, which an artist turns on for footage where the animal approaches.
+Nearer / Farther option off (the default has it on; the row shows what it buys).
 """
 
 import argparse
@@ -32,19 +32,19 @@ COLUMNS = (("dataset", "dataset"), ("solver", "solver"), ("frames", "frames"),
 
 def variants():
     """(label, bench.run arguments) per row of a dataset: each tracker, then the silhouette
-    tracker with Nearer / Farther."""
+    tracker without Nearer / Farther."""
     try:
         pipeline = importlib.import_module("contour_mocap.bench.pipeline")
     except ModuleNotFoundError:
         return [(None, [])]
     rows = [(solver, ["--solver", solver]) for solver in getattr(pipeline, "SOLVERS", [])]
     if "silhouette" in getattr(pipeline, "SOLVERS", []):
-        rows.append(("silhouette+depth", ["--solver", "silhouette", "--depth"]))
+        rows.append(("silhouette, no depth", ["--solver", "silhouette", "--no-depth"]))
     return rows or [(None, [])]
 
 
 def out_file(out_dir, dataset, label):
-    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", dataset) + (f"__{label.replace('+', '_')}" if label else "")
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", dataset) + (f"__{re.sub(r'[^A-Za-z0-9]+', '_', label)}" if label else "")
     return out_dir / f"{stem}.json"
 
 

@@ -22,8 +22,8 @@ def add_tracker_arguments(parser):
                         help="the tracker (default: %(default)s)")
     parser.add_argument("--no-turns", dest="turns", action="store_false",
                         help="keep the body from turning about the vertical (silhouette tracker)")
-    parser.add_argument("--depth", action="store_true",
-                        help="let the body move towards or away from the camera (silhouette tracker)")
+    parser.add_argument("--no-depth", dest="depth", action="store_false",
+                        help="keep the body from moving towards or away from the camera (silhouette tracker)")
     parser.add_argument("--leg-abduction", action="store_true",
                         help="let the legs swing sideways out of the motion plane (silhouette tracker)")
 

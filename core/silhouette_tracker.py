@@ -69,7 +69,7 @@ class SilhouetteTrackerSettings:
     root_yaw: bool = True               # out of plane: turn about subject y
     prior_yaw_deg: float = 20.0         # sigma of the root's yaw away from the prediction
     root_tilt: bool = True              # in the plane: the whole body turns about subject z (when no bone can)
-    root_depth: bool = False            # out of plane: move along subject z (nearer or farther)
+    root_depth: bool = True             # out of plane: move along subject z (nearer or farther)
     prior_depth: float = 0.05           # sigma of that move, as a share of the distance to the camera
     plane_depth: float = 0.2            # sigma of the body's distance from the Subject Plane, same unit
     leg_abduction: bool = False         # out of plane: legs swing about subject x

@@ -37,7 +37,7 @@ class _TrackerOptions:
     turns: BoolProperty(name="Turns", default=True,
                         description="Let the whole body turn about the vertical (an animal turning towards or away "
                                     "from the camera); silhouette tracker only")
-    depth: BoolProperty(name="Nearer / Farther", default=False,
+    depth: BoolProperty(name="Nearer / Farther", default=True,
                         description="Let the body move towards or away from the camera across the Subject Plane "
                                     "(the animal grows or shrinks in the image); silhouette tracker only")
     leg_abduction: BoolProperty(name="Leg Abduction", default=False,

@@ -25,7 +25,7 @@ class CONTOUR_MOCAP_PG_sidebar(bpy.types.PropertyGroup):
         description="Tracking lets the whole body turn about the vertical (an animal turning towards or away "
                     "from the camera)")
     track_depth: BoolProperty(
-        name="Nearer / Farther", default=False,
+        name="Nearer / Farther", default=True,
         description="Tracking lets the body move towards or away from the camera (the animal grows or shrinks "
                     "in the image)")
     track_leg_abduction: BoolProperty(
