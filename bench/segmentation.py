@@ -1,4 +1,4 @@
-"""Segmentation benchmark on DAVIS 2016 (dog, dog-agility, horsejump-high): J per sequence and per frame, speed, memory.
+"""Segmentation benchmark on DAVIS 2016 (dog, dog-agility, horsejump-high) or built dataset folders: J per sequence and per frame, speed, memory.
 
 Protocol (issue 3): key frame 0 from the ground truth, propagate with no other help, score every
 later frame with IoU (DAVIS "J"). Then with one correction every 20 frames, simulated two ways
@@ -11,10 +11,12 @@ truth) and re-propagated from there. Speed: the whole loop (JPEG decode + segmen
 horsejump-high is not used for tuning: it checks that a change is not fitted to the dogs.
 Propagation is chaotic (a small change early moves every later frame), so `--seeds N` repeats
 the first-mask-only run with N seeds of the colour models' sampling and k-means and prints the
-mean and range; a change smaller than that range is noise.
+mean and range; a change smaller than that range is noise. `--dataset FOLDER` scores a built
+dataset folder (bench/datasets/contract.py, e.g. bench_out/datasets/demo) the same way, from
+its initial frame on, in place of the DAVIS sequences.
 
     .venv/bin/python -m bench.segmentation [--json out.json] [--sequences dog dog-agility horsejump-high]
-        [--seeds 3]
+        [--dataset FOLDER ...] [--seeds 3] [--thin-width 1]
 """
 
 import argparse
@@ -29,6 +31,7 @@ import dataclasses
 
 import numpy as np
 
+from contour_mocap.bench.datasets.contract import Dataset
 from contour_mocap.core.frames import FrameSource
 from contour_mocap.core.segment import SegmentSettings, propagate
 from contour_mocap.core.segment_init import correct_mask
@@ -36,8 +39,48 @@ from contour_mocap.core.segment_init import correct_mask
 DAVIS = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "davis2016_480p"
 
 
-def ground_truth(sequence, name):
-    return cv2.imread(str(DAVIS / "Annotations" / "480p" / sequence / f"{name}.png"), cv2.IMREAD_GRAYSCALE) > 127
+class DavisClip:
+    """A DAVIS 2016 sequence: its frames (a FrameSource) and ground-truth masks by frame index."""
+
+    def __init__(self, sequence):
+        self.name = sequence
+        self.source = FrameSource(DAVIS / "JPEGImages" / "480p" / sequence)
+
+    def truth(self, index):
+        path = DAVIS / "Annotations" / "480p" / self.name / f"{self.source.names[index]}.png"
+        return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 127
+
+
+class DatasetFrames:
+    """A built dataset's frames from its initial frame on, read like a FrameSource."""
+
+    def __init__(self, dataset):
+        self.dataset = dataset
+        self.names = list(dataset.meta["frames"])[dataset.initial_frame:]
+
+    def __len__(self):
+        return len(self.names)
+
+    def read(self, index):
+        return self.dataset.read_image(self.dataset.initial_frame + index)
+
+    def frames(self, start=0, end=None):
+        last = len(self) - 1 if end is None else min(end, len(self) - 1)
+        for index in range(start, last + 1):
+            yield index, self.names[index], self.read(index)
+
+
+class DatasetClip:
+    """A built dataset folder (images and ground-truth masks listed in its dataset.json)."""
+
+    def __init__(self, folder):
+        dataset = Dataset.open(folder)
+        self.name = str(folder)
+        self.source = DatasetFrames(dataset)
+        self._dataset = dataset
+
+    def truth(self, index):
+        return self._dataset.read_mask(self._dataset.initial_frame + index)
 
 
 def jaccard(a, b):
@@ -45,19 +88,19 @@ def jaccard(a, b):
     return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
 
 
-def run(sequence, correction_every=0, settings=SegmentSettings()):
+def run(clip, correction_every=0, settings=SegmentSettings()):
     """Per-frame J of the non-key frames, seconds of the loop, and the flagged frames."""
-    source = FrameSource(DAVIS / "JPEGImages" / "480p" / sequence)
-    keys = {0: ground_truth(sequence, source.names[0])}
+    source = clip.source
+    keys = {0: clip.truth(0)}
     if correction_every:
         for index in range(correction_every, len(source), correction_every):
-            keys[index] = ground_truth(sequence, source.names[index])
+            keys[index] = clip.truth(index)
     frames = ((i, image) for i, _, image in source.frames())
     per_frame, flagged = {}, []
     start = time.perf_counter()
     for result in propagate(frames, keys, settings):
         if not result.key:
-            per_frame[result.index] = jaccard(result.mask, ground_truth(sequence, source.names[result.index]))
+            per_frame[result.index] = jaccard(result.mask, clip.truth(result.index))
         if result.flagged:
             flagged.append(result.index)
     seconds = time.perf_counter() - start
@@ -84,10 +127,10 @@ def strokes_from_truth(mask, truth, min_area=50, per_region=3, radius=4):
     return dabs
 
 
-def run_with_strokes(sequence, every=20, settings=SegmentSettings()):
+def run_with_strokes(clip, every=20, settings=SegmentSettings()):
     """Per-frame J of the uncorrected frames with a stroke correction every `every` frames."""
-    source = FrameSource(DAVIS / "JPEGImages" / "480p" / sequence)
-    key, start, per_frame, earlier = ground_truth(sequence, source.names[0]), 0, {}, []
+    source = clip.source
+    key, start, per_frame, earlier = clip.truth(0), 0, {}, []
     while start < len(source):
         stop = min(start + every, len(source) - 1)
         frames = ((i, image) for i, _, image in source.frames(start, stop))
@@ -95,22 +138,22 @@ def run_with_strokes(sequence, every=20, settings=SegmentSettings()):
         earlier.append((start, key))
         for result in propagate(frames, {start: key}, settings, earlier_keys=history):
             if result.index == stop and stop == start + every:
-                truth = ground_truth(sequence, source.names[stop])
+                truth = clip.truth(stop)
                 keep, remove = strokes_from_truth(result.mask, truth)
                 key = correct_mask(source.read(stop), result.mask, keep, remove)
             elif not result.key:
-                per_frame[result.index] = jaccard(result.mask, ground_truth(sequence, source.names[result.index]))
+                per_frame[result.index] = jaccard(result.mask, clip.truth(result.index))
         if stop != start + every:
             break
         start = stop
     return per_frame
 
 
-def speed(sequence, threads, settings):
+def speed(clip, threads, settings):
     """Frames per second of decode + segmentation (ground-truth reads excluded)."""
     cv2.setNumThreads(threads)
-    source = FrameSource(DAVIS / "JPEGImages" / "480p" / sequence)
-    keys = {0: ground_truth(sequence, source.names[0])}
+    source = clip.source
+    keys = {0: clip.truth(0)}
     frames = ((i, image) for i, _, image in source.frames())
     start, cpu = time.perf_counter(), time.process_time()
     count = sum(1 for _ in propagate(frames, keys, settings))
@@ -123,16 +166,16 @@ def resident_mib():
         return int(statm.read().split()[1]) * resource.getpagesize() / 2 ** 20
 
 
-def memory_with_length(sequence, repeats=4, settings=SegmentSettings()):
+def memory_with_length(clip, repeats=4, settings=SegmentSettings()):
     """Resident memory after one pass over the clip and after `repeats` passes (a longer clip)."""
-    source = FrameSource(DAVIS / "JPEGImages" / "480p" / sequence)
+    source = clip.source
 
     def frames():
         for repeat in range(repeats):
             for index, _, image in source.frames():
                 yield repeat * len(source) + index, image
 
-    keys = {0: ground_truth(sequence, source.names[0])}
+    keys = {0: clip.truth(0)}
     after = {}
     for result in propagate(frames(), keys, settings):
         if result.index + 1 in (len(source), repeats * len(source)):
@@ -144,24 +187,30 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="write the figures to this file")
     parser.add_argument("--sequences", nargs="+", default=["dog", "dog-agility", "horsejump-high"])
+    parser.add_argument("--dataset", nargs="+", type=Path, default=[],
+                        help="built dataset folders (dataset.json) to score instead of the DAVIS sequences")
     parser.add_argument("--work-scale", type=float, default=SegmentSettings().work_scale)
+    parser.add_argument("--thin-width", type=int, default=SegmentSettings().thin_width,
+                        help="working px below which parts far from the body are trimmed (1: no trimming)")
     parser.add_argument("--seeds", type=int, default=1,
                         help="repeat the first-mask-only run with this many seeds (mean and range)")
     args = parser.parse_args(argv)
-    settings = SegmentSettings(work_scale=args.work_scale)
+    settings = SegmentSettings(work_scale=args.work_scale, thin_width=args.thin_width)
     all_threads = cv2.getNumThreads()
     report = {"settings": settings.__dict__, "sequences": {}}
-    for sequence in args.sequences:
+    clips = [DatasetClip(folder) for folder in args.dataset] or [DavisClip(s) for s in args.sequences]
+    for clip in clips:
+        sequence = clip.name
         cv2.setNumThreads(1)
-        per_frame, seconds, count, flagged = run(sequence, 0, settings)
+        per_frame, seconds, count, flagged = run(clip, 0, settings)
         seeded = [float(np.mean(list(per_frame.values())))]
         for seed in range(1, args.seeds):
-            other, _, _, _ = run(sequence, 0, dataclasses.replace(settings, seed=seed))
+            other, _, _, _ = run(clip, 0, dataclasses.replace(settings, seed=seed))
             seeded.append(float(np.mean(list(other.values()))))
-        corrected, _, _, flagged_corrected = run(sequence, 20, settings)
-        stroked = run_with_strokes(sequence, 20, settings)
-        one_wall, one_cpu = speed(sequence, 1, settings)
-        all_wall, all_cpu = speed(sequence, all_threads, settings)
+        corrected, _, _, flagged_corrected = run(clip, 20, settings)
+        stroked = run_with_strokes(clip, 20, settings)
+        one_wall, one_cpu = speed(clip, 1, settings)
+        all_wall, all_cpu = speed(clip, all_threads, settings)
         figures = {
             "frames": count,
             "mean_j": float(np.mean(list(per_frame.values()))),
@@ -190,7 +239,7 @@ def main(argv=None):
         print("  per-frame J:           " + " ".join(f"{v:.2f}" for v in per_frame.values()))
         print("  with GT mask every 20: " + " ".join(f"{v:.2f}" for v in corrected.values()))
         print("  with strokes every 20: " + " ".join(f"{v:.2f}" for v in stroked.values()))
-    memory = memory_with_length(args.sequences[0], settings=settings)
+    memory = memory_with_length(clips[0], settings=settings)
     report["resident_mib_by_frames"] = memory
     print("resident memory by frames segmented: " + ", ".join(f"{n}: {m:.0f} MiB" for n, m in memory.items()))
     report["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -17,7 +17,7 @@ from contour_mocap.core.errors import InputError
 from contour_mocap.core.subject_frame import SubjectFrame
 
 META = "dataset.json"
-VERSION = 5   # of the builders' output: a cached dataset of another version is rebuilt
+VERSION = 6   # of the builders' output: a cached dataset of another version is rebuilt
 
 
 def intrinsics_to_json(intrinsics):
