@@ -198,3 +198,49 @@ def test_joint_pins_pull_bone_ends_onto_their_markers(gallop):
     print("paw error (px) without pins", np.round(errors[False], 2), "with pins", np.round(errors[True], 2))
     assert errors[True].max() < 3.0
     assert errors[True].mean() < 0.5 * errors[False].mean()
+
+
+def _moved_clip(model, basis, P, steps):
+    """Poses of `basis` moved rigidly by the running sum of `steps` (subject x, y, z in metres),
+    and their silhouettes through the fixed projection P."""
+    rigid = silhouette_tracker.Freedoms(np.zeros(0, np.int64), np.zeros(0, np.int64), True, False, True)
+    world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
+    poses = []
+    for k in range(1, len(steps) + 1):
+        delta = np.sum(steps[:k], axis=0)
+        poses.append(silhouette_tracker.apply_increment(model, basis, world, rigid, delta, SUBJECT[:3, :3])[0])
+    poses = np.array(poses)
+    return poses, model_masks(model, poses, [P] * len(poses), (HEIGHT, WIDTH))
+
+
+def test_nearer_farther_follows_an_animal_running_at_the_camera(gallop):
+    """The Husky comes 8 % of its distance nearer each frame: with the depth freedom the model
+    grows with it, without it the fit falls behind."""
+    model, bases, projections, masks = gallop
+    camera = -np.linalg.solve(projections[0][:, :3], projections[0][:, 3])
+    root = forward_kinematics(model.skeleton, bases[0], root=model.armature_matrix)[model.root_frames[0], :3, 3]
+    step = 0.08 * np.linalg.norm(root - camera)
+    _, moved = _moved_clip(model, bases[0], projections[0], [(0.0, 0.0, step)] * 4)
+    ious = {}
+    for depth in (False, True):
+        chosen = silhouette_tracker.SilhouetteTrackerSettings(root_depth=depth)
+        _, ious[depth] = track(silhouette_tracker, model, bases[0], [masks[0], *moved], [projections[0]] * 5, chosen)
+    print("approaching: IoU without depth", np.round(ious[False], 3), "with", np.round(ious[True], 3))
+    assert ious[True].min() > 0.85
+    assert ious[True][-1] > ious[False][-1] + 0.05
+
+
+def test_registration_catches_a_subject_that_jumps_between_frames(gallop):
+    """The whole Husky moves a third of its length along its path every frame (a fast dog, or
+    footage panned after it): the whole-body shift before the fit keeps up, the local fit alone
+    does not."""
+    model, bases, projections, masks = gallop
+    length = np.ptp(model.rest_vertices, axis=0).max()
+    _, moved = _moved_clip(model, bases[0], projections[0], [(length / 3, 0.0, 0.0)] * 3)
+    ious = {}
+    for radius in (0.0, 40.0):
+        chosen = silhouette_tracker.SilhouetteTrackerSettings(register_px=radius)
+        _, ious[radius] = track(silhouette_tracker, model, bases[0], [masks[0], *moved], [projections[0]] * 4, chosen)
+    print("jumping: IoU without registration", np.round(ious[0.0], 3), "with", np.round(ious[40.0], 3))
+    assert ious[40.0].min() > 0.85
+    assert ious[40.0].mean() > ious[0.0].mean() + 0.1
