@@ -50,6 +50,18 @@ def mesh_edges(triangles):
     return edges, faces, uses != 2
 
 
+def closed_and_oriented(triangles, open_edge):
+    """True when the (welded) mesh is closed and every edge is walked both ways by its two faces:
+    then each covered pixel is covered by triangles of both facings (a ray through it enters and
+    leaves the surface), which lets a rasterizer draw one facing only."""
+    if np.asarray(open_edge).any():
+        return False
+    triangles = np.asarray(triangles, np.int64)
+    directed = triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    keys = directed[:, 0] * (directed.max() + 1) + directed[:, 1]
+    return len(np.unique(keys)) == len(keys)
+
+
 def max_weight_joints(skin, deform=None):
     """(V,) the bone of largest (normalized) weight per vertex, -1 for a vertex with none,
     and (V, K) the normalized weights."""

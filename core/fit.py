@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import InputError
 from .pose_state import PoseState, axis_angle_matrix
-from .silhouette import bounding_box, project, rasterize
+from .silhouette import bounding_box, covering_triangles, project, rasterize
 from .skeleton import forward_kinematics
 from .skinning import linear_blend_skinning
 
@@ -71,7 +71,7 @@ def silhouette_of(model, world, P, shape, box=None):
     vertices = linear_blend_skinning(model.rest_vertices, model.skin, world @ model.inverse_rest,
                                      model.skeleton.deform)
     pixels, _ = project(P, vertices)
-    return rasterize(pixels[model.triangles], shape, box)
+    return rasterize(covering_triangles(pixels[model.triangles], model.closed), shape, box)
 
 
 def joints_of(model, world, P):

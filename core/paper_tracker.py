@@ -151,7 +151,7 @@ class _FrameFit:
         pixels, depth = project(self.P, vertices)
         contour = model_contour(pixels, depth, model.triangles, model.edges, model.edge_faces, model.open_edge,
                                 self.mask.shape, snap_radius=self.settings.snap_radius_px,
-                                edge_sample=self.settings.edge_sample_px)
+                                edge_sample=self.settings.edge_sample_px, closed=model.closed)
         bones = model.edge_bone[contour.edge]
         keep = (bones >= 0) & (model.components[np.maximum(bones, 0)] >= 0)
         order = np.argsort(bones[keep], kind="stable")

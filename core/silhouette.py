@@ -113,24 +113,40 @@ class ModelContour:
     box: tuple           # (x0, y0, x1, y1) of `mask` in the image
 
 
+def signed_areas(triangles_2d):
+    """(F,) twice the signed area of each 2D triangle: its sign is the triangle's facing."""
+    tri = triangles_2d
+    return ((tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1])
+            - (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0]))
+
+
+def covering_triangles(triangles_2d, closed):
+    """The projected triangles whose union is the silhouette: for a closed, consistently oriented
+    mesh the triangles of one facing (the fewer) already cover it, as a ray through any covered
+    pixel enters and leaves the surface, so half the triangles need drawing; otherwise all."""
+    if not closed:
+        return triangles_2d
+    positive = signed_areas(triangles_2d) > 0
+    return triangles_2d[positive] if 2 * np.count_nonzero(positive) <= len(positive) else triangles_2d[~positive]
+
+
 def silhouette_edges(pixels, triangles, faces, open_edge):
     """(E,) True for edges between a front- and a back-facing triangle, and for open edges."""
-    tri = pixels[triangles]
-    area = ((tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1])
-            - (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0]))
-    facing = np.sign(area)
+    facing = np.sign(signed_areas(pixels[triangles]))
     second = np.where(faces[:, 1] >= 0, facing[np.maximum(faces[:, 1], 0)], np.nan)
     return open_edge | (facing[faces[:, 0]] != second)
 
 
-def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, snap_radius=2, edge_sample=0.5):
+def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, snap_radius=2, edge_sample=0.5,
+                  closed=False):
     """The model's outer outline snapped onto its silhouette edges.
 
     pixels (V, 2), depth (V,): projected vertices. Outline pixels farther than `snap_radius`
     pixels from every silhouette edge (e.g. where the image border cuts the model) are dropped.
+    closed: the mesh is closed and consistently oriented (TrackerModel.closed).
     """
     box = bounding_box(pixels, shape, margin=snap_radius + 2)
-    mask = rasterize(pixels[triangles], shape, box)
+    mask = rasterize(covering_triangles(pixels[triangles], closed), shape, box)
     outline = outer_outline(mask, box[:2])
     candidates = np.flatnonzero(silhouette_edges(pixels, triangles, faces, open_edge))
     if not len(outline) or not len(candidates):

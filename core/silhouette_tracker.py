@@ -39,7 +39,7 @@ from .components import COMPONENT_NAMES, LEFT_FORELEG, LEFT_HIND_LEG, RIGHT_FORE
 from .errors import InputError
 from .joint_increment import Freedoms, LimitTest, apply_increment, point_jacobian, rotated_basis
 from .metrics import silhouette_iou
-from .silhouette import bounding_box, model_contour, project, rasterize
+from .silhouette import bounding_box, covering_triangles, model_contour, project, rasterize
 from .skeleton import forward_kinematics
 from .skinning import linear_blend_skinning
 from .subject_field import subject_field
@@ -165,7 +165,8 @@ class _Linearization:
             vertices = np.einsum("vij,vj->vi", blended[:, :, :3], model.rest_vertices) + blended[:, :, 3]
             pixels, depth = project(fit.P, vertices)
             contour = model_contour(pixels, depth, model.triangles, model.edges, model.edge_faces,
-                                    model.open_edge, field_.mask.shape, snap_radius=1, edge_sample=0.5)
+                                    model.open_edge, field_.mask.shape, snap_radius=1, edge_sample=0.5,
+                                    closed=model.closed)
             self.model_mask, self.box = contour.mask, contour.box
             bones = model.edge_bone[contour.edge]
             keep = bones >= 0
@@ -288,7 +289,7 @@ class _FrameFit:
                                          model.skeleton.deform)
         pixels, _ = project(self.P, vertices)
         box = bounding_box(pixels, self.field.mask.shape, margin=1)
-        return rasterize(pixels[model.triangles], self.field.mask.shape, box), box
+        return rasterize(covering_triangles(pixels[model.triangles], model.closed), self.field.mask.shape, box), box
 
     def prior(self, world):
         """The temporal prior as (N,) inverse variances and (N,) centres of the frame's increment:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .components import NO_COMPONENT, TORSO, assign_components
-from .edge_bone import SECOND_WEIGHT_THRESHOLD, edge_bones, max_weight_joints, mesh_edges, weld
+from .edge_bone import SECOND_WEIGHT_THRESHOLD, closed_and_oriented, edge_bones, max_weight_joints, mesh_edges, weld
 from .errors import InputError
 from .skeleton import joint_positions
 
@@ -68,6 +68,7 @@ class TrackerModel:
     inverse_rest: np.ndarray      # (J, 4, 4)
     root_frames: np.ndarray       # (R,) Blender roots
     inverse_root_rest: np.ndarray  # (R, 4, 4) inv(armature_matrix @ rest[root])
+    closed: bool = False          # closed, consistently oriented mesh: one facing covers the silhouette
 
 
 def build_tracker_model(skeleton, rest_vertices, skin, triangles, *, armature_matrix=None, components=None,
@@ -92,7 +93,8 @@ def build_tracker_model(skeleton, rest_vertices, skin, triangles, *, armature_ma
     parents, followers = _tracking_hierarchy(skeleton, components, heads, tails)
     depth = _depth(parents)
     subtree = _subtree(parents)
-    edges, faces, open_edge = mesh_edges(weld(rest_vertices)[triangles])
+    welded = weld(rest_vertices)[triangles]
+    edges, faces, open_edge = mesh_edges(welded)
     bones = edge_bones(edges, skin, depth, skeleton.deform, second_weight_threshold)
     influences = np.zeros((count, count), bool)
     for column in range(skin.joints.shape[1]):
@@ -116,6 +118,7 @@ def build_tracker_model(skeleton, rest_vertices, skin, triangles, *, armature_ma
         influences=influences, translation_triangles=translation_triangles,
         inverse_rest=np.linalg.inv(skeleton.rest), root_frames=roots,
         inverse_root_rest=np.linalg.inv(armature_matrix @ skeleton.rest[roots]),
+        closed=closed_and_oriented(welded, open_edge),
     )
 
 

@@ -69,3 +69,16 @@ def test_mesh_edges_faces_and_open_edges():
     shared = edges.tolist().index([1, 2])
     assert faces[shared].tolist() == [0, 1] and not open_edge[shared]
     assert open_edge.sum() == 4 and (faces[open_edge, 1] == -1).all()
+
+
+def test_closed_and_oriented_tells_a_watertight_mesh_from_an_open_or_flipped_one():
+    from contour_mocap.core.edge_bone import closed_and_oriented
+
+    # a tetrahedron with every face wound the same way round (outward)
+    tetra = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    edges, faces, open_edge = mesh_edges(tetra)
+    assert closed_and_oriented(tetra, open_edge)
+    flipped = tetra.copy()
+    flipped[2] = flipped[2, ::-1]
+    assert not closed_and_oriented(flipped, mesh_edges(flipped)[2])
+    assert not closed_and_oriented(tetra[:3], mesh_edges(tetra[:3])[2])

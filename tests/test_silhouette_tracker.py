@@ -244,3 +244,21 @@ def test_registration_catches_a_subject_that_jumps_between_frames(gallop):
     print("jumping: IoU without registration", np.round(ious[0.0], 3), "with", np.round(ious[40.0], 3))
     assert ious[40.0].min() > 0.85
     assert ious[40.0].mean() > ious[0.0].mean() + 0.1
+
+
+def test_one_facing_covers_a_closed_meshs_silhouette(gallop):
+    """The Husky's mesh is closed and consistently wound, so the rasterizer draws one facing
+    only: the silhouettes of the Gallop frames are the same pixels as with every triangle."""
+    from contour_mocap.core.silhouette import covering_triangles, project, rasterize
+    from contour_mocap.core.skinning import linear_blend_skinning
+
+    model, bases, projections, _ = gallop
+    assert model.closed
+    for basis, P in zip(bases, projections):
+        world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
+        vertices = linear_blend_skinning(model.rest_vertices, model.skin, world @ model.inverse_rest,
+                                         model.skeleton.deform)
+        triangles = project(P, vertices)[0][model.triangles]
+        drawn = covering_triangles(triangles, True)
+        assert len(drawn) <= len(triangles) // 2 + 1
+        assert np.array_equal(rasterize(drawn, (HEIGHT, WIDTH)), rasterize(triangles, (HEIGHT, WIDTH)))
