@@ -41,5 +41,5 @@ def test_refinement_beats_the_pattern_search_alone(gallop_frame):
     print(f"search alone: IoU {searched.iou:.3f}, pins {np.mean(searched.pin_errors):.2f} px; "
           f"refined: IoU {refined.iou:.3f}, pins {np.mean(refined.pin_errors):.2f} px")
     assert refined.iou > searched.iou + 0.01 or np.mean(refined.pin_errors) < 0.8 * np.mean(searched.pin_errors)
-    # measured: search alone IoU 0.625, pins 9.3 px; refined IoU 0.768, pins 1.7 px
+    # measured: search alone IoU 0.625, pins 9.3 px; refined IoU 0.752, pins 1.6 px
     assert refined.iou > 0.72 and np.mean(refined.pin_errors) < 4.0
