@@ -189,10 +189,10 @@ def _tracking_button(layout, sidebar, idname, icon):
 def draw_track(layout, context):
     sidebar = context.scene.contour_mocap_sidebar
     layout.prop(sidebar, "track_frames")
-    row = layout.row(align=True)
-    row.prop(sidebar, "track_turns", toggle=True)
-    row.prop(sidebar, "track_depth", toggle=True)
-    row.prop(sidebar, "track_leg_abduction", toggle=True)
+    column = layout.column(heading="Body Can", align=True)
+    column.prop(sidebar, "track_turns")
+    column.prop(sidebar, "track_depth")
+    column.prop(sidebar, "track_leg_abduction")
     _tracking_button(layout, sidebar, "contour_mocap.track_forward", "PLAY")
     _flagged(layout, context.scene)
 
