@@ -60,6 +60,12 @@ class _TrackerOptions:
         clip, skeleton = capture.clip, capture.model.skeleton
         return lambda frame: pins_from_tracks(clip, frame, skeleton)
 
+    def _run(self, context, capture, start, frames):
+        """A TrackRun from the pose on `start` over `frames` with this operator's tracker options."""
+        basis = current_basis(context, capture.armature, capture.model.skeleton, start)
+        return TrackRun(capture.model, start, basis, frames, capture.mask, capture.projection, capture.subject_frame,
+                        self.solver, self._settings(), pins_of=self._pins_of(capture))
+
 
 def _clip_frames(clip):
     first = clip.frame_start
@@ -310,10 +316,7 @@ class CONTOUR_MOCAP_OT_track_forward(_TrackerOptions, _TrackingOperator, bpy.typ
         artist = sorted(f for f in tracked_keys.artist_frames(capture.armature) if f > start)
         if artist:
             end = min(end, artist[0] - 1)
-        skeleton = capture.model.skeleton
-        basis = current_basis(context, capture.armature, skeleton, start)
-        return [TrackRun(capture.model, start, basis, range(start + 1, end + 1), capture.mask, capture.projection,
-                         capture.subject_frame, self.solver, self._settings(), pins_of=self._pins_of(capture))]
+        return [self._run(context, capture, start, range(start + 1, end + 1))]
 
 
 class CONTOUR_MOCAP_OT_propagate_correction(_TrackerOptions, _TrackingOperator, bpy.types.Operator):
@@ -334,11 +337,7 @@ class CONTOUR_MOCAP_OT_propagate_correction(_TrackerOptions, _TrackingOperator, 
             raise InputError(f"frame {frame} holds no pose keyed by the artist: correct the pose and key it first")
         first, last = _clip_frames(capture.clip)
         forward, backward = neighbouring_range(frame, artist, first, last, self.frame_count or None)
-        skeleton = capture.model.skeleton
-        basis = current_basis(context, capture.armature, skeleton, frame)
-        return [TrackRun(capture.model, frame, basis, frames, capture.mask, capture.projection, capture.subject_frame,
-                         self.solver, self._settings(), pins_of=self._pins_of(capture))
-                for frames in (forward, backward) if frames]
+        return [self._run(context, capture, frame, frames) for frames in (forward, backward) if frames]
 
 
 class CONTOUR_MOCAP_OT_smooth_keys(bpy.types.Operator):

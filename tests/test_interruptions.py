@@ -198,6 +198,7 @@ class _TrackDriver(_Reports, _TrackingOperator):
     _make_runs = CONTOUR_MOCAP_OT_track_forward._make_runs
     _settings = CONTOUR_MOCAP_OT_track_forward._settings
     _pins_of = CONTOUR_MOCAP_OT_track_forward._pins_of
+    _run = CONTOUR_MOCAP_OT_track_forward._run
     use_pins = True
 
 
