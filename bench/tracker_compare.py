@@ -97,6 +97,19 @@ def side_camera(model, bases, subject_frame, width=854, height=480, focal=830.0,
     return np.array(out)
 
 
+# the Quaternius animals face world -y; x = travel, y = up, z = towards a side camera
+QUATERNIUS_SUBJECT = np.array([[0.0, 0.0, -1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
+                               [0.0, 0.0, 0.0, 1.0]])
+
+
+def side_clip(glb, action_name, frames, width, height, subject_frame=QUATERNIUS_SUBJECT):
+    """(model, bases, projections, masks) of a rig playing its action filmed side-on at
+    width x height (the focal scaled from 830 px at 854 wide), silhouettes by the core rasterizer."""
+    model, bases = rig_clip(glb, action_name, frames=frames)
+    projections = side_camera(model, bases, subject_frame, width=width, height=height, focal=830.0 * width / 854)
+    return model, bases, projections, model_masks(model, bases, projections, (height, width))
+
+
 def model_masks(model, bases, projections, shape):
     """The model's silhouettes drawn by the core rasterizer: the synthetic subject masks."""
     world = forward_kinematics(model.skeleton, bases, root=model.armature_matrix)

@@ -6,21 +6,18 @@ the pattern search) must bring the model closer than the search alone."""
 import numpy as np
 import pytest
 
-from contour_mocap.bench.tracker_compare import model_masks, rig_clip, side_camera
+from contour_mocap.bench.tracker_compare import QUATERNIUS_SUBJECT as SUBJECT
+from contour_mocap.bench.tracker_compare import side_clip
 from contour_mocap.core.fit import FitSettings, Pin, fit_initial_pose, joints_of
 from contour_mocap.core.skeleton import forward_kinematics
 
 from conftest import data_path
 
-WIDTH, HEIGHT = 320, 180
-SUBJECT = np.array([[0.0, 0.0, -1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
-
 
 @pytest.fixture(scope="module")
 def gallop_frame():
-    model, bases = rig_clip(data_path("quaternius_animated_animals", "Husky.glb"), "Gallop", frames=3)
-    projections = side_camera(model, bases, SUBJECT, width=WIDTH, height=HEIGHT, focal=830.0 * WIDTH / 854)
-    masks = model_masks(model, bases, projections, (HEIGHT, WIDTH))
+    model, bases, projections, masks = side_clip(data_path("quaternius_animated_animals", "Husky.glb"), "Gallop",
+                                                 3, 320, 180)
     return model, bases[2], projections[2], masks[2]
 
 

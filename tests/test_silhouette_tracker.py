@@ -5,7 +5,8 @@ filmed side-on at 320x180 to keep the paper's tracker (seconds per frame) afford
 import numpy as np
 import pytest
 
-from contour_mocap.bench.tracker_compare import model_masks, rig_clip, side_camera
+from contour_mocap.bench.tracker_compare import QUATERNIUS_SUBJECT as SUBJECT
+from contour_mocap.bench.tracker_compare import model_masks, side_clip
 from contour_mocap.core import paper_tracker, silhouette_tracker
 from contour_mocap.core.fit import silhouette_of
 from contour_mocap.core.key_smoothing import smooth_poses
@@ -15,15 +16,11 @@ from contour_mocap.core.skeleton import forward_kinematics
 from conftest import data_path
 
 WIDTH, HEIGHT = 320, 180
-# the Husky faces world -y; x = travel, y = up, z = towards the camera
-SUBJECT = np.array([[0.0, 0.0, -1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 
 @pytest.fixture(scope="module")
 def gallop():
-    model, bases = rig_clip(data_path("quaternius_animated_animals", "Husky.glb"), "Gallop", frames=6)
-    projections = side_camera(model, bases, SUBJECT, width=WIDTH, height=HEIGHT, focal=830.0 * WIDTH / 854)
-    return model, bases, projections, model_masks(model, bases, projections, (HEIGHT, WIDTH))
+    return side_clip(data_path("quaternius_animated_animals", "Husky.glb"), "Gallop", 6, WIDTH, HEIGHT)
 
 
 def track(tracker, model, basis, masks, projections, settings=None):
