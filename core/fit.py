@@ -66,12 +66,17 @@ class FitResult:
     history: list = field(default_factory=list)
 
 
-def silhouette_of(model, world, P, shape, box=None):
-    """The model's rasterized silhouette for world bone matrices (bool, `box` crop or whole image)."""
+def silhouette_triangles(model, world, P):
+    """(T, 3, 2) the skinned mesh's projected triangles whose union is its silhouette."""
     vertices = linear_blend_skinning(model.rest_vertices, model.skin, world @ model.inverse_rest,
                                      model.skeleton.deform)
     pixels, _ = project(P, vertices)
-    return rasterize(covering_triangles(pixels[model.triangles], model.closed), shape, box)
+    return covering_triangles(pixels[model.triangles], model.closed)
+
+
+def silhouette_of(model, world, P, shape, box=None):
+    """The model's rasterized silhouette for world bone matrices (bool, `box` crop or whole image)."""
+    return rasterize(silhouette_triangles(model, world, P), shape, box)
 
 
 def joints_of(model, world, P):
@@ -287,9 +292,10 @@ def fit_initial_pose(model, mask, P, subject_frame, *, start_basis=None, pins=()
         if settings.refine_iterations > 0:
             candidate = PoseState(model, _refine(model, search.state.basis, mask, P, subject_frame, pins,
                                                  settings.refine_iterations))
-            if cost(candidate) < history[-1]:
+            value = cost(candidate)
+            if value < history[-1]:
                 search.state = candidate
-                history.append(cost(candidate))
+                history.append(value)
 
     # placement, then the pose, refined; bone scales only once the pose is as good as it gets,
     # so a rig that matches the animal keeps its proportions

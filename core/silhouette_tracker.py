@@ -20,7 +20,7 @@ hypothesis (their joint angles exchanged) and the better fit is kept; how close 
 lowers the frame's confidence. The whole body also turns in the plane about the root (tilt,
 about subject z: sitting up, rearing) when the rig's root bone carries no skin and so is no
 freedom of its own. Out of the plane: root yaw (about subject y, on by default),
-root depth (along subject z, held near the Subject Plane; off) and leg abduction (about
+root depth (along subject z, held near the Subject Plane; on) and leg abduction (about
 subject x; off); the tail is tracked unless `track_tail` is off. Before the fit, the whole body
 is shifted to where its silhouette overlaps the mask best (fast subjects); joint pins, when the
 artist gives them, are soft residuals.
@@ -37,11 +37,11 @@ import numpy as np
 
 from .components import COMPONENT_NAMES, LEFT_FORELEG, LEFT_HIND_LEG, RIGHT_FORELEG, RIGHT_HIND_LEG, TAIL
 from .errors import InputError
+from .fit import silhouette_triangles
 from .joint_increment import Freedoms, LimitTest, apply_increment, point_jacobian, rotated_basis
 from .metrics import silhouette_iou
-from .silhouette import bounding_box, covering_triangles, model_contour, project, rasterize
+from .silhouette import bounding_box, model_contour, project, rasterize
 from .skeleton import forward_kinematics
-from .skinning import linear_blend_skinning
 from .subject_field import subject_field
 
 LEG_PAIRS = ((LEFT_FORELEG, RIGHT_FORELEG), (LEFT_HIND_LEG, RIGHT_HIND_LEG))
@@ -284,12 +284,9 @@ class _FrameFit:
 
     def model_mask(self, world):
         """The model's silhouette at the working scale, cropped to its box, and the box."""
-        model = self.model
-        vertices = linear_blend_skinning(model.rest_vertices, model.skin, world @ model.inverse_rest,
-                                         model.skeleton.deform)
-        pixels, _ = project(self.P, vertices)
-        box = bounding_box(pixels, self.field.mask.shape, margin=1)
-        return rasterize(covering_triangles(pixels[model.triangles], model.closed), self.field.mask.shape, box), box
+        triangles = silhouette_triangles(self.model, world, self.P)
+        box = bounding_box(triangles.reshape(-1, 2), self.field.mask.shape, margin=1)
+        return rasterize(triangles, self.field.mask.shape, box), box
 
     def prior(self, world):
         """The temporal prior as (N,) inverse variances and (N,) centres of the frame's increment:
@@ -300,12 +297,8 @@ class _FrameFit:
         sigma = np.full(f.size, np.radians(settings.prior_deg))
         centre = np.zeros(f.size)
         if f.translate:
-            root = world[self.model.root_frames[0], :3, 3]
-            here, _ = project(self.P, root[None])
-            for k in (0, 1):
-                moved, _ = project(self.P, (root + 1e-3 * self.axes[:, k])[None])
-                pixels = max(float(np.linalg.norm(moved - here)), 1e-9)
-                sigma[len(f.bones) + k] = settings.prior_px * 1e-3 / pixels
+            root, rates = self.root_image_rates(world)
+            sigma[len(f.bones):len(f.bones) + 2] = settings.prior_px / np.maximum(np.linalg.norm(rates, axis=0), 1e-6)
             if f.depth:
                 camera = -np.linalg.solve(self.P[:, :3], self.P[:, 3])
                 distance = float(np.linalg.norm(root - camera))
@@ -322,14 +315,20 @@ class _FrameFit:
             inverse_var[row] += anchor
         return inverse_var, centre
 
-    def shift_increment(self, world, shift):
-        """The increment moving the root along subject x and y so its image moves by `shift`."""
-        delta = np.zeros(self.freedoms.size)
+    def root_image_rates(self, world):
+        """The root's position and (2, 2) image motion in working pixels per metre of root
+        translation along subject x (column 0) and y (column 1), by a millimetre's difference."""
         root = world[self.model.root_frames[0], :3, 3]
         here, _ = project(self.P, root[None])
         columns = [project(self.P, (root + 1e-3 * self.axes[:, k])[None])[0][0] - here[0] for k in (0, 1)]
-        metres = np.linalg.lstsq(np.column_stack(columns) / 1e-3, np.asarray(shift), rcond=None)[0]
-        delta[len(self.freedoms.bones):len(self.freedoms.bones) + 2] = metres
+        return root, np.column_stack(columns) / 1e-3
+
+    def shift_increment(self, world, shift):
+        """The increment moving the root along subject x and y so its image moves by `shift`."""
+        delta = np.zeros(self.freedoms.size)
+        _, rates = self.root_image_rates(world)
+        start = len(self.freedoms.bones)
+        delta[start:start + 2] = np.linalg.lstsq(rates, np.asarray(shift), rcond=None)[0]
         return delta
 
     def step_with_limits(self, basis, world, delta, limits):
@@ -413,7 +412,6 @@ def registration_shift(fit, model_mask, box):
         return None
     subject = fit.field.mask.astype(np.float32)
     padded = cv2.copyMakeBorder(subject, radius, radius, radius, radius, cv2.BORDER_CONSTANT, value=0)
-    h, w = subject.shape
     # the search window in padded coordinates: the model's box moved by up to `radius`
     window = padded[y0:y1 + 2 * radius, x0:x1 + 2 * radius]
     template = model_mask.astype(np.float32)
