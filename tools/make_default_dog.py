@@ -55,8 +55,8 @@ BONES = [
     ("thorax", "upperback", (0.56, 0.55, 0.0), 0.13, FREE_SPINE),
     # neck and head; the head bone runs from the skull's base to the jaw hinge, so the jaw
     # opens about the right point; snout carries the muzzle rigidly (no dof)
-    ("lowerneck", "thorax", (0.645, 0.645, 0.0), 0.085, {"rx": (-30, 30), "ry": (-40, 40), "rz": (-40, 40)}),
-    ("upperneck", "lowerneck", (0.70, 0.735, 0.0), 0.07, {"rx": (-30, 30), "ry": (-40, 40), "rz": (-40, 40)}),
+    ("lowerneck", "thorax", (0.645, 0.645, 0.0), 0.085, {"rx": (-30, 30), "ry": (-40, 40), "rz": (-65, 40)}),
+    ("upperneck", "lowerneck", (0.70, 0.735, 0.0), 0.07, {"rx": (-30, 30), "ry": (-40, 40), "rz": (-65, 40)}),
     ("head", "upperneck", (0.765, 0.70, 0.0), 0.065, {"rx": (-35, 35), "ry": (-40, 40), "rz": (-50, 50)}),
     ("snout", "head", (0.915, 0.705, 0.0), 0.04, {}),
     ("jaw", "head", (0.885, 0.667, 0.0), 0.03, {"rz": (-35, 0)}),
