@@ -30,6 +30,7 @@ class SegmentSettings:
     motion_gain: float = 3.0        # ... plus this times the subject's speed (px/frame): fast
     max_outer_radius: float = 96.0  # motion makes the flow, so the moved mask, less certain
     crop_margin: float = 24.0       # sure background kept around the band (the background's colours)
+    edge_reach: float = 16.0        # frame-border pixels further than this from the moved mask: sure background
     keep: str = "overlapping"       # "overlapping": pieces mostly inside the moved mask; "largest"
     anchor_radius: float = 4.0      # pieces of the cut mostly within this of the moved mask stay
     thin_width: int = 3             # working px: parts of the cut thinner than this are appendages ...
@@ -120,6 +121,12 @@ def cut(image, prior, colour, settings, speed=0.0):
     labels[outer_c] = cv2.GC_PR_BGD
     labels[prior_c] = cv2.GC_PR_FGD
     labels[inner_c & (ratio > 0)] = cv2.GC_FGD
+    # The graph has no pixels beyond the frame, so a region glued to the frame's border pays for
+    # half a boundary; the border itself is background except where the moved mask reaches it.
+    border = np.zeros(prior_c.shape, bool)
+    border[:, 0], border[:, -1] = x0 == 0, x1 == width
+    border[0], border[-1] = border[0] | (y0 == 0), border[-1] | (y1 == height)
+    labels[border & (outside > settings.work(settings.edge_reach))] = cv2.GC_BGD
     is_subject = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     if is_subject.all() or not is_subject.any():
         return prior
@@ -163,6 +170,10 @@ def relocate(image, prior, colour, speed, settings):
     if gain < settings.relocate_margin:
         return (0, 0)
     return (int(best[1] - reach), int(best[0] - reach))
+
+
+def touches_edge(mask):
+    return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
 
 
 def _shifted(image, shift):
@@ -235,8 +246,7 @@ def lost_reason(result, prior, frame_shape, key_area, settings):
     size = np.sqrt(prior_area)
     if np.linalg.norm(_centroid(result) - _centroid(prior)) > settings.jump_fraction * size:
         return "subject lost: the mask jumped"
-    on_edge = result[0].any() or result[-1].any() or result[:, 0].any() or result[:, -1].any()
-    if on_edge and area < 0.5 * key_area:
+    if touches_edge(result) and area < 0.5 * key_area:
         return "subject leaving the frame"
     return ""
 
@@ -310,7 +320,9 @@ class Propagator:
         prior = moved[0] > 0.5
         # how fast the subject moves, full-frame px per frame (its fast parts: limbs, tail)
         speed = float(np.percentile(flow_length[prior], 90)) / self.settings.work_scale if prior.any() else 0.0
-        if self.settings.relocate and prior.any():
+        # A mask cut off by the frame's edge is not the subject's shape: sliding it along the edge
+        # onto subject-coloured background (a blurred pole, a hedge) crept up a band a frame.
+        if self.settings.relocate and prior.any() and not touches_edge(prior):
             shift = relocate(small, prior, self._colour, speed, self.settings)
             if shift != (0, 0):
                 moved = [_shifted(m, shift) for m in moved]

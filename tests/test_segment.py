@@ -303,3 +303,25 @@ def test_the_cut_does_not_creep_along_the_horizon(demo_footage):
         scores.append(jaccard(result.mask, gt))
     assert max(far) <= 50, far
     assert np.mean(scores) >= 0.93
+
+
+def test_the_cut_does_not_creep_up_the_frame_edge_as_the_dog_leaves():
+    """dog-agility's last frames: the dog runs out at the left edge, past a blurred white pole
+    and a hedge that look like its coat. Relocation used to slide the edge-cut mask up onto them
+    (7-11 working px a frame) and the cut followed along the border (frames 22-24: 728-3614,
+    4182-7064 and 6908-20496 pixels further than 5 % of the frame from the dog over three
+    seeds, mean J 0.67-0.71); now 24, 1048-1452 and 417, mean J 0.77-0.78."""
+    source = FrameSource(frames_dir("dog-agility"))
+    keys = {0: truth("dog-agility", source.names[0])}
+    frames = ((i, image) for i, _, image in source.frames(0, 24))
+    far, scores = [], []
+    for result in propagate(frames, keys):
+        if result.index < 22:
+            continue
+        gt = truth("dog-agility", source.names[result.index])
+        distance = cv2.distanceTransform((~gt).astype(np.uint8), cv2.DIST_L2, 5)
+        far.append(int((result.mask & (distance > 0.05 * gt.shape[1])).sum()))
+        scores.append(jaccard(result.mask, gt))
+    assert len(scores) == 3
+    assert max(far) <= 2500, far
+    assert np.mean(scores) >= 0.74, scores
