@@ -115,6 +115,15 @@ def _scale_bones(state, bones, factor):
     state.world = world
 
 
+def _whole(transform_of):
+    """A move of the whole model by transform_of(state, step); always possible (a move that
+    cannot be made returns None)."""
+    def move(state, step):
+        _move_all(state, transform_of(state, step))
+        return True
+    return move
+
+
 class _Search:
     """Pattern search over moves; each move changes the state in place and can be undone."""
 
@@ -124,10 +133,10 @@ class _Search:
         skeleton = model.skeleton
         normal = plane_axes[:, 2]
         self.moves = [
-            (lambda s, step, axis=plane_axes[:, 0]: _move_all(s, _shift(axis * step)), settings.translation_step * height),
-            (lambda s, step, axis=plane_axes[:, 1]: _move_all(s, _shift(axis * step)), settings.translation_step * height),
-            (lambda s, step: _move_all(s, _about(_centre(s), axis_angle_matrix(normal, step))), settings.angle_step),
-            (lambda s, step: _move_all(s, _about(_centre(s), np.eye(3) * np.exp(step))), settings.scale_step),
+            (_whole(lambda s, step, axis=plane_axes[:, 0]: _shift(axis * step)), settings.translation_step * height),
+            (_whole(lambda s, step, axis=plane_axes[:, 1]: _shift(axis * step)), settings.translation_step * height),
+            (_whole(lambda s, step: _about(_centre(s), axis_angle_matrix(normal, step))), settings.angle_step),
+            (_whole(lambda s, step: _about(_centre(s), np.eye(3) * np.exp(step))), settings.scale_step),
         ]
         in_component = model.components >= 0
         self.global_moves = list(range(len(self.moves)))
