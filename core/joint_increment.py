@@ -42,34 +42,51 @@ class Freedoms:
 def local_axis_rotations(world, bones, axes_world, angles):
     """(R, 4, 4) local rotations: turning bone b's frame by `angle` about world axis a."""
     frames = world[bones, :3, :3]
-    frames = frames / np.linalg.norm(frames, axis=1, keepdims=True)
+    frames = frames / np.sqrt((frames * frames).sum(axis=1, keepdims=True))
     local_axes = np.einsum("rji,rj->ri", frames, axes_world)
-    x, y, z = (local_axes / np.linalg.norm(local_axes, axis=1, keepdims=True)).T
-    zero = np.zeros_like(x)
-    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], -2)
+    x, y, z = (local_axes / np.sqrt((local_axes * local_axes).sum(axis=1, keepdims=True))).T
+    k = np.zeros((len(bones), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 0], k[:, 1, 2], k[:, 2, 0], k[:, 2, 1] = -z, y, z, -x, -y, x
     angles = np.asarray(angles, np.float64)[:, None, None]
-    out = np.tile(np.eye(4), (len(bones), 1, 1))
+    out = np.zeros((len(bones), 4, 4))
+    out[:, 3, 3] = 1.0
     out[:, :3, :3] = np.eye(3) + np.sin(angles) * k + (1 - np.cos(angles)) * (k @ k)
     return out
 
 
+def turned_bases(basis, world, freedoms, rows, angles, subject_axes):
+    """(..., len(rows), 4, 4): the bases of the bones of rotation `rows` turned by `angles`
+    (..., len(rows)) about the rows' subject axes, without kinematics (a joint-limit test needs
+    only the bones' own bases). A bone with two rows (leg abduction) has both composed on, in
+    row order, in the entries of each."""
+    bones = freedoms.bones[rows]
+    angles = np.asarray(angles, np.float64)
+    axes = np.broadcast_to(subject_axes[:, freedoms.axes[rows]].T, angles.shape + (3,))
+    local = local_axis_rotations(world, np.broadcast_to(bones, angles.shape).ravel(), axes.reshape(-1, 3),
+                                 angles.ravel()).reshape(angles.shape + (4, 4))
+    if len(np.unique(bones)) == len(bones):
+        return basis[bones] @ local
+    turned = np.broadcast_to(basis[bones], local.shape).copy()
+    for row, bone in enumerate(bones):
+        same = bones == bone
+        turned[..., same, :, :] = turned[..., same, :, :] @ local[..., row:row + 1, :, :]
+    return turned
+
+
 def rotated_basis(basis, world, freedoms, delta, subject_axes):
-    """A copy of `basis` with the increment's bone rotations composed on (no kinematics: a
-    joint-limit test needs only the bones' own bases)."""
+    """A copy of `basis` with the increment's bone rotations composed on."""
     basis = basis.copy()
-    rotations = delta[:len(freedoms.bones)]
-    moved = rotations != 0
-    if moved.any():
-        bones = freedoms.bones[moved]
-        local = local_axis_rotations(world, bones, subject_axes[:, freedoms.axes[moved]].T, rotations[moved])
-        for bone, rotation in zip(bones, local):
-            basis[bone] = basis[bone] @ rotation
+    rows = np.flatnonzero(delta[:len(freedoms.bones)])
+    if len(rows):
+        basis[freedoms.bones[rows]] = turned_bases(basis, world, freedoms, rows, delta[rows], subject_axes)
     return basis
 
 
-def apply_increment(model, basis, world, freedoms, delta, subject_axes):
-    """The pose (basis, world) after `delta` (freedoms.size,) from (basis, world)."""
-    old_basis, basis = basis, rotated_basis(basis, world, freedoms, delta, subject_axes)
+def apply_increment(model, basis, world, freedoms, delta, subject_axes, rotated=None):
+    """The pose (basis, world) after `delta` (freedoms.size,) from (basis, world). rotated: the
+    basis with the increment's bone rotations already composed on, when the caller has it."""
+    old_basis = basis
+    basis = rotated_basis(basis, world, freedoms, delta, subject_axes) if rotated is None else rotated.copy()
     count = len(freedoms.bones)
     rigid = np.eye(4)
     index = count
@@ -122,39 +139,59 @@ def point_jacobian(model, world, freedoms, subject_axes, points, joints, coeffic
     skin weight times the edge interpolation), joints (n, M) the influence bones, coefficients
     (n, M); their sums over M are the points' world positions. P: (3, 4) projection.
     """
-    position = points.sum(axis=1)                                      # (n, 3)
-    columns = []
-    if len(freedoms.bones):
-        # per point, the coefficient mass and first moment of each bone's influences, then
-        # summed over each freedom's subtree by one matrix product
+    return SkinnedPoints(model, freedoms, joints, coefficients).jacobian(world, subject_axes, points, P)
+
+
+class SkinnedPoints:
+    """Points with fixed influences (joints (n, M) and coefficients (n, M), as in point_jacobian):
+    what their Jacobian needs that the pose does not change is taken once, since the fit moves
+    one set of outline points through several poses."""
+
+    def __init__(self, model, freedoms, joints, coefficients):
+        self.model, self.freedoms = model, freedoms
         n, m = joints.shape
         count = len(model.parents)
-        flat = (np.arange(n)[:, None] * count + joints).ravel()
-        mass_j = np.bincount(flat, coefficients.ravel(), minlength=n * count).reshape(n, count)
-        first_j = np.stack([np.bincount(flat, points[..., i].ravel(), minlength=n * count) for i in range(3)],
-                           axis=1).reshape(n, count, 3)
-        subtree = model.subtree[freedoms.bones].T.astype(np.float64)  # (J, R)
-        mass = mass_j @ subtree                                           # (n, R)
-        first = np.transpose(np.transpose(first_j, (0, 2, 1)) @ subtree, (0, 2, 1))   # (n, R, 3)
-        heads = world[freedoms.bones, :3, 3]                              # (R, 3)
-        arm = first - mass[:, :, None] * heads[None]
-        axes = subject_axes[:, freedoms.axes].T                           # (R, 3)
-        columns.append(np.cross(np.broadcast_to(axes, arm.shape), arm))
-    n = len(position)
-    if freedoms.translate:
-        columns.append(np.broadcast_to(subject_axes[:, :2].T, (n, 2, 3)))
-    if freedoms.depth:
-        columns.append(np.broadcast_to(subject_axes[:, 2], (n, 1, 3)))
-    head = world[model.root_frames[0], :3, 3]
-    for used, axis in ((freedoms.tilt, 2), (freedoms.yaw, 1)):
-        if used:
-            columns.append(np.cross(subject_axes[:, axis], position - head)[:, None])
-    velocity = np.concatenate(columns, axis=1)                          # (n, N, 3)
-    homogeneous = position @ P[:, :3].T + P[:, 3]
-    w = homogeneous[:, 2]
-    rate = velocity @ P[:, :3].T                                        # (n, N, 3)
-    jac = (rate[:, :, :2] * w[:, None, None] - homogeneous[:, None, :2] * rate[:, :, 2:]) / (w ** 2)[:, None, None]
-    return np.transpose(jac, (0, 2, 1))
+        self.size = n * 3 * count
+        # (point, axis, influence bone) of every entry of points (n, M, 3), flat
+        self.cell = ((np.arange(n)[:, None, None] * 3 + np.arange(3)) * count + joints[:, :, None]).ravel()
+        # each freedom's subtree sums its bones' influences, by one matrix product
+        self.subtree = model.subtree[freedoms.bones].T.astype(np.float64)           # (J, R)
+        mass = np.bincount((np.arange(n)[:, None] * count + joints).ravel(), coefficients.ravel(),
+                           minlength=n * count).reshape(n, count)
+        self.mass = mass @ self.subtree                                              # (n, R)
+
+    def jacobian(self, world, subject_axes, points, P, position=None):
+        """(n, 2, N) derivative of the points' pixels at `points` (n, M, 3); position: their
+        sums over M when the caller has them."""
+        model, freedoms = self.model, self.freedoms
+        position = points.sum(axis=1) if position is None else position        # (n, 3)
+        n = len(position)
+        columns = []
+        if len(freedoms.bones):
+            # per point the first moment of each freedom's subtree, less its mass times the head
+            first = np.bincount(self.cell, points.ravel(), minlength=self.size).reshape(n * 3, -1) @ self.subtree
+            heads = world[freedoms.bones, :3, 3]                               # (R, 3)
+            arm = first.reshape(n, 3, -1) - self.mass[:, None] * heads.T         # (n, 3, R)
+            a = subject_axes[:, freedoms.axes]                                 # (3, R)
+            columns.append(np.stack([a[1] * arm[:, 2] - a[2] * arm[:, 1], a[2] * arm[:, 0] - a[0] * arm[:, 2],
+                                     a[0] * arm[:, 1] - a[1] * arm[:, 0]], axis=2))
+        if freedoms.translate:
+            columns.append(np.broadcast_to(subject_axes[:, :2].T, (n, 2, 3)))
+        if freedoms.depth:
+            columns.append(np.broadcast_to(subject_axes[:, 2], (n, 1, 3)))
+        head = world[model.root_frames[0], :3, 3]
+        for used, axis in ((freedoms.tilt, 2), (freedoms.yaw, 1)):
+            if used:
+                columns.append(np.cross(subject_axes[:, axis], position - head)[:, None])
+        velocity = np.concatenate(columns, axis=1)                              # (n, N, 3)
+        homogeneous = position @ P[:, :3].T + P[:, 3]
+        w = homogeneous[:, 2:]
+        rate = (velocity.reshape(-1, 3) @ P[:, :3].T).reshape(velocity.shape)   # (n, N, 3)
+        jac = np.empty(velocity.shape[:2] + (2,))
+        square = w ** 2
+        for k in (0, 1):
+            jac[:, :, k] = (rate[:, :, k] * w - homogeneous[:, k:k + 1] * rate[:, :, 2]) / square
+        return np.transpose(jac, (0, 2, 1))
 
 
 class LimitTest:
@@ -175,8 +212,8 @@ class LimitTest:
             rows = np.flatnonzero(self.checked & (self.orders == order))
             self.start[rows] = matrix_to_euler(_unit(start_basis[rows, :3, :3]), order)
 
-    def violations(self, basis, bones):
-        """(len(bones),) True where bone's rotation in `basis` breaks a limit."""
+    def violations(self, bases, bones):
+        """(len(bones),) True where a bone's basis (`bases` (len(bones), 4, 4)) breaks a limit."""
         bones = np.asarray(bones, np.int64)
         bad = np.zeros(len(bones), bool)
         checked = self.checked[bones]
@@ -185,7 +222,7 @@ class LimitTest:
             rows = np.flatnonzero(checked & (orders == order))
             chosen = bones[rows]
             before = self.start[chosen]
-            after = matrix_to_euler(_unit(basis[chosen, :3, :3]), order)
+            after = matrix_to_euler(_unit(bases[rows, :3, :3]), order)
             locked_moved = np.any((np.abs(after - before) > 1e-9) & ~self.free[chosen], axis=1)
             low, high = self.low[chosen], self.high[chosen]
             excess_before = np.maximum(low - before, 0) + np.maximum(before - high, 0)

@@ -46,22 +46,24 @@ def rasterize(triangles_2d, shape, box=None):
     width, height = x1 - x0, y1 - y0
     if width <= 0 or height <= 0:
         return np.zeros((max(height, 0), max(width, 0)), bool)
-    tri = np.asarray(triangles_2d, np.float64) - (x0, y0)
+    tri = np.asarray(triangles_2d, np.float64)
     tri = tri[np.isfinite(tri).all(axis=(1, 2))]
-    order = np.argsort(tri[:, :, 1], axis=1, kind="stable")
-    tri = np.take_along_axis(tri, order[:, :, None], axis=1)
-    top, middle, bottom = tri[:, 0], tri[:, 1], tri[:, 2]
-    first = np.maximum(np.ceil(top[:, 1] - 0.5), 0).astype(np.int64)
-    last = np.minimum(np.floor(bottom[:, 1] - 0.5), height - 1).astype(np.int64)
-    rows_per = np.where(bottom[:, 1] > top[:, 1], np.maximum(last - first + 1, 0), 0)
-    owner = np.repeat(np.arange(len(tri)), rows_per)
+    # corners by height (top, middle, bottom) as (3, F) arrays of x and of y
+    order = np.argsort(tri[:, :, 1], axis=1, kind="stable") + 3 * np.arange(len(tri))[:, None]
+    xs, ys = (tri[:, :, axis].ravel()[order.T] - offset for axis, offset in ((0, x0), (1, y0)))
+    first = np.maximum(np.ceil(ys[0] - 0.5), 0).astype(np.int64)
+    last = np.minimum(np.floor(ys[2] - 0.5), height - 1).astype(np.int64)
+    rows_per = np.where(ys[2] > ys[0], np.maximum(last - first + 1, 0), 0)
+    # one span per triangle and pixel row it covers
+    owner = np.repeat(np.arange(len(first)), rows_per)
     starts = np.repeat(np.cumsum(rows_per) - rows_per, rows_per)
     rows = first[owner] + np.arange(len(owner)) - starts
     y = rows + 0.5
-    a, b, c = top[owner], middle[owner], bottom[owner]
-    x_long = _edge_x(a, c, y)
-    upper = y < b[:, 1]
-    x_short = np.where(upper, _edge_x(a, b, y), _edge_x(b, c, y))
+    ax, bx, cx, ay, by, cy = (corner[owner] for corner in (*xs, *ys))
+    x_long = _edge_x(ax, ay, cx, cy, y)
+    upper = y < by
+    x_short = _edge_x(np.where(upper, ax, bx), np.where(upper, ay, by), np.where(upper, bx, cx),
+                      np.where(upper, by, cy), y)
     left = np.ceil(np.minimum(x_long, x_short) - 0.5).astype(np.int64)
     right = np.floor(np.maximum(x_long, x_short) - 0.5).astype(np.int64)
     left = np.maximum(left, 0)
@@ -75,12 +77,12 @@ def rasterize(triangles_2d, shape, box=None):
     return np.cumsum(coverage.reshape(height, stride)[:, :width], axis=1) > 0
 
 
-def _edge_x(p, q, y):
+def _edge_x(px, py, qx, qy, y):
     """x where the line through p, q meets height y (p's x for a horizontal edge)."""
-    dy = q[:, 1] - p[:, 1]
+    dy = qy - py
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(dy != 0, (y - p[:, 1]) / dy, 0.0)
-    return p[:, 0] + np.clip(t, 0.0, 1.0) * (q[:, 0] - p[:, 0])
+        t = np.where(dy != 0, (y - py) / dy, 0.0)
+    return px + np.minimum(np.maximum(t, 0.0), 1.0) * (qx - px)
 
 
 def outer_outline(mask, offset=(0, 0)):

@@ -38,7 +38,7 @@ import numpy as np
 from .components import COMPONENT_NAMES, LEFT_FORELEG, LEFT_HIND_LEG, RIGHT_FORELEG, RIGHT_HIND_LEG, TAIL
 from .errors import InputError
 from .fit import silhouette_triangles
-from .joint_increment import Freedoms, LimitTest, apply_increment, point_jacobian, rotated_basis
+from .joint_increment import Freedoms, LimitTest, SkinnedPoints, apply_increment, point_jacobian, turned_bases
 from .metrics import silhouette_iou
 from .silhouette import bounding_box, model_contour, project, rasterize
 from .skeleton import forward_kinematics
@@ -151,6 +151,23 @@ def _huber_normal_equations(r, rows, k):
     return cost, (rows.T * w) @ rows, (rows.T * w) @ r
 
 
+class _OutlinePoints:
+    """Model outline points as positions on mesh edges, with their skin influences: fixed while
+    the outline is re-used, so taken once per extraction."""
+
+    def __init__(self, fit, edge, t, bones):
+        model = fit.model
+        self.edge, self.t, self.bones = edge, t, bones
+        self.component = model.components[bones]
+        self.tracked = fit.tracked_component[self.component]
+        ends = model.edges[edge]                                            # (n, 2)
+        self.joints = model.skin.joints[ends].reshape(len(edge), -1)        # (n, 2K)
+        share = np.stack([1 - t, t], axis=1)[:, :, None]
+        self.coefficients = (model.weights[ends] * share).reshape(len(edge), -1)
+        self.rest = np.repeat(model.rest_vertices[ends], model.skin.joints.shape[1], axis=1)   # (n, 2K, 3)
+        self.skinned = SkinnedPoints(model, fit.freedoms, self.joints, self.coefficients)
+
+
 class _Linearization:
     """Residuals and normal equations of the data term at one pose."""
 
@@ -172,25 +189,18 @@ class _Linearization:
             keep = bones >= 0
             keep[keep] = model.components[bones[keep]] >= 0
             keep[np.arange(len(keep)) % settings.contour_stride != 0] = False
-            edge, t, bones = contour.edge[keep], contour.t[keep], bones[keep]
+            self.outline = _OutlinePoints(fit, contour.edge[keep], contour.t[keep], bones[keep])
         else:
             self.model_mask, self.box = None, None
-            edge, t, bones = outline_of.edge, outline_of.t, outline_of.bones
-        self.edge, self.t, self.bones = edge, t, bones
-        self.component = model.components[bones]
-        self.tracked = fit.tracked_component[self.component]
-        ends = model.edges[edge]                                            # (n, 2)
-        joints = model.skin.joints[ends].reshape(len(edge), -1)             # (n, 2K)
-        share = np.stack([1 - t, t], axis=1)[:, :, None]
-        coefficients = (model.weights[ends] * share).reshape(len(edge), -1)
-        rest = model.rest_vertices[ends]                                    # (n, 2, 3)
-        K = model.skin.joints.shape[1]
-        rest = np.repeat(rest, K, axis=1)                                   # (n, 2K, 3)
-        moved = np.einsum("nmij,nmj->nmi", skinning[joints, :3, :3], rest) + skinning[joints, :3, 3]
-        points = moved * coefficients[:, :, None]
-        xy, _ = project(fit.P, points.sum(axis=1))
-        self.xy = xy
-        self.jacobian = point_jacobian(model, world, fit.freedoms, fit.axes, points, joints, coefficients, fit.P)
+            self.outline = outline_of.outline
+        outline = self.outline
+        self.component, self.tracked = outline.component, outline.tracked
+        joints = outline.joints
+        moved = np.einsum("nmij,nmj->nmi", skinning[joints, :3, :3], outline.rest) + skinning[joints, :3, 3]
+        points = moved * outline.coefficients[:, :, None]
+        position = points.sum(axis=1)
+        self.xy, _ = project(fit.P, position)
+        self.jacobian = outline.skinned.jacobian(world, fit.axes, points, fit.P, position)
         self._residuals(fit)
 
     def _residuals(self, fit):
@@ -335,16 +345,20 @@ class _FrameFit:
         """The pose after `delta`, its rotations halved (up to four times, then dropped) for the
         bones whose joint limits they would break; limits are tested on the bones' own bases,
         so the kinematics run once."""
-        rotation = np.flatnonzero(delta[:len(self.freedoms.bones)])
-        bones = self.freedoms.bones[rotation]
-        for attempt in range(5):
-            trial = rotated_basis(basis, world, self.freedoms, delta, self.axes)
-            bad = limits.violations(trial, bones)
-            if not bad.any():
-                break
-            delta = delta.copy()
-            delta[rotation[bad]] = 0.0 if attempt == 4 else delta[rotation[bad]] * 0.5
-        trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes)
+        delta = delta.copy()
+        rows = np.flatnonzero(delta[:len(self.freedoms.bones)])
+        rotated = basis.copy()
+        if len(rows):
+            # every bone's step and its halvings tested at once; each takes the largest that holds
+            steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
+            turned = turned_bases(basis, world, self.freedoms, rows, steps, self.axes)
+            bones = self.freedoms.bones[rows]
+            holds = ~limits.violations(turned.reshape(-1, 4, 4), np.tile(bones, len(steps))).reshape(steps.shape)
+            level, column = holds.argmax(axis=0), np.arange(len(rows))
+            kept = holds[level, column]
+            delta[rows] = np.where(kept, steps[level, column], 0.0)
+            rotated[bones[kept]] = turned[level[kept], column[kept]]
+        trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes, rotated)
         return trial_basis, trial_world, delta
 
     def solve(self, basis, world, iterations, final_outline=True):
