@@ -172,17 +172,15 @@ class SkinnedPoints:
             first = np.bincount(self.cell, points.ravel(), minlength=self.size).reshape(n * 3, -1) @ self.subtree
             heads = world[freedoms.bones, :3, 3]                               # (R, 3)
             arm = first.reshape(n, 3, -1) - self.mass[:, None] * heads.T         # (n, 3, R)
-            a = subject_axes[:, freedoms.axes]                                 # (3, R)
-            columns.append(np.stack([a[1] * arm[:, 2] - a[2] * arm[:, 1], a[2] * arm[:, 0] - a[0] * arm[:, 2],
-                                     a[0] * arm[:, 1] - a[1] * arm[:, 0]], axis=2))
+            columns.append(_cross(subject_axes[:, freedoms.axes], arm.transpose(1, 0, 2)))
         if freedoms.translate:
             columns.append(np.broadcast_to(subject_axes[:, :2].T, (n, 2, 3)))
         if freedoms.depth:
             columns.append(np.broadcast_to(subject_axes[:, 2], (n, 1, 3)))
-        head = world[model.root_frames[0], :3, 3]
+        arm = position - world[model.root_frames[0], :3, 3]
         for used, axis in ((freedoms.tilt, 2), (freedoms.yaw, 1)):
             if used:
-                columns.append(np.cross(subject_axes[:, axis], position - head)[:, None])
+                columns.append(_cross(subject_axes[:, axis], arm.T)[:, None])
         velocity = np.concatenate(columns, axis=1)                              # (n, N, 3)
         homogeneous = position @ P[:, :3].T + P[:, 3]
         w = homogeneous[:, 2:]
@@ -192,6 +190,12 @@ class SkinnedPoints:
         for k in (0, 1):
             jac[:, :, k] = (rate[:, :, k] * w - homogeneous[:, k:k + 1] * rate[:, :, 2]) / square
         return np.transpose(jac, (0, 2, 1))
+
+
+def _cross(a, b):
+    """a x b for component-first arrays (3, ...), broadcast, as (..., 3): np.cross's products
+    written out, without its per-call cost."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]], axis=-1)
 
 
 class LimitTest:

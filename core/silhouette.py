@@ -31,11 +31,12 @@ def project(P, points):
 def bounding_box(points, shape, margin=2):
     """(x0, y0, x1, y1) integer box around 2D points, grown by `margin`, clipped to the image."""
     height, width = shape
-    finite = points[np.isfinite(points).all(axis=1)]
-    if not len(finite):
+    finite = np.isfinite(points).all(axis=1)
+    points = points if finite.all() else points[finite]
+    if not len(points):
         return 0, 0, 0, 0
-    low = np.floor(finite.min(axis=0)).astype(int) - margin
-    high = np.ceil(finite.max(axis=0)).astype(int) + margin
+    low = np.floor(points.min(axis=0)).astype(int) - margin
+    high = np.ceil(points.max(axis=0)).astype(int) + margin
     return max(low[0], 0), max(low[1], 0), min(high[0], width), min(high[1], height)
 
 
@@ -122,19 +123,21 @@ def signed_areas(triangles_2d):
             - (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0]))
 
 
-def covering_triangles(triangles_2d, closed):
+def covering_triangles(triangles_2d, closed, areas=None):
     """The projected triangles whose union is the silhouette: for a closed, consistently oriented
     mesh the triangles of one facing (the fewer) already cover it, as a ray through any covered
-    pixel enters and leaves the surface, so half the triangles need drawing; otherwise all."""
+    pixel enters and leaves the surface, so half the triangles need drawing; otherwise all.
+    areas: their signed_areas, when the caller has them."""
     if not closed:
         return triangles_2d
-    positive = signed_areas(triangles_2d) > 0
+    positive = (signed_areas(triangles_2d) if areas is None else areas) > 0
     return triangles_2d[positive] if 2 * np.count_nonzero(positive) <= len(positive) else triangles_2d[~positive]
 
 
-def silhouette_edges(pixels, triangles, faces, open_edge):
-    """(E,) True for edges between a front- and a back-facing triangle, and for open edges."""
-    facing = np.sign(signed_areas(pixels[triangles]))
+def silhouette_edges(areas, faces, open_edge):
+    """(E,) True for edges between a front- and a back-facing triangle (`areas`: the projected
+    triangles' signed_areas), and for open edges."""
+    facing = np.sign(areas)
     second = np.where(faces[:, 1] >= 0, facing[np.maximum(faces[:, 1], 0)], np.nan)
     return open_edge | (facing[faces[:, 0]] != second)
 
@@ -148,22 +151,37 @@ def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, s
     closed: the mesh is closed and consistently oriented (TrackerModel.closed).
     """
     box = bounding_box(pixels, shape, margin=snap_radius + 2)
-    mask = rasterize(covering_triangles(pixels[triangles], closed), shape, box)
+    projected = pixels[triangles]
+    areas = signed_areas(projected)
+    mask = rasterize(covering_triangles(projected, closed, areas), shape, box)
     outline = outer_outline(mask, box[:2])
-    candidates = np.flatnonzero(silhouette_edges(pixels, triangles, faces, open_edge))
+    candidates = np.flatnonzero(silhouette_edges(areas, faces, open_edge))
     if not len(outline) or not len(candidates):
         empty = np.zeros(0, np.int64)
         return ModelContour(empty, np.zeros(0), np.zeros((0, 2)), mask, box)
-    owner = _edge_owner_image(pixels, depth, edges, candidates, box, edge_sample)
-    chosen, t = _snap(outline, owner, pixels, edges, box, snap_radius)
+    windows = _snap_windows(outline, box, snap_radius)
+    owner = _edge_owner_image(pixels, depth, edges, candidates, box, edge_sample, windows)
+    chosen, t = _snap(outline, owner[windows], pixels, edges)
     keep = chosen >= 0
     chosen, t = chosen[keep], t[keep]
     a, b = pixels[edges[chosen, 0]], pixels[edges[chosen, 1]]
     return ModelContour(chosen, t, a + t[:, None] * (b - a), mask, box)
 
 
-def _edge_owner_image(pixels, depth, edges, candidates, box, spacing):
-    """A sub-image holding, per pixel, the silhouette edge passing through it nearest the camera."""
+def _snap_windows(outline, box, radius):
+    """(n, (2r+1)^2) flat sub-image cells of the window around each outline pixel (clipped to
+    the box): where a snap looks for silhouette edges."""
+    x0, y0, x1, y1 = box
+    offsets = np.arange(-radius, radius + 1)
+    dx, dy = np.meshgrid(offsets, offsets)
+    gx = np.clip(outline[:, 0, None] - x0 + dx.ravel(), 0, x1 - x0 - 1)
+    gy = np.clip(outline[:, 1, None] - y0 + dy.ravel(), 0, y1 - y0 - 1)
+    return gy * (x1 - x0) + gx
+
+
+def _edge_owner_image(pixels, depth, edges, candidates, box, spacing, cells):
+    """A flat sub-image holding, at the given `cells`, the silhouette edge passing through each
+    nearest the camera (-1 where none passes, and at every other cell: nothing reads them)."""
     x0, y0, x1, y1 = box
     width, height = x1 - x0, y1 - y0
     a, b = pixels[edges[candidates, 0]], pixels[edges[candidates, 1]]
@@ -173,38 +191,40 @@ def _edge_owner_image(pixels, depth, edges, candidates, box, spacing):
     starts = np.repeat(np.cumsum(samples) - samples, samples)
     t = (np.arange(len(edge_of)) - starts) / (samples[edge_of] - 1)
     points = a[edge_of] + t[:, None] * (b - a)[edge_of]
-    z = depth[edges[candidates, 0]][edge_of] * (1 - t) + depth[edges[candidates, 1]][edge_of] * t
     ix = np.floor(points[:, 0]).astype(np.int64) - x0
     iy = np.floor(points[:, 1]).astype(np.int64) - y0
-    inside = (ix >= 0) & (ix < width) & (iy >= 0) & (iy < height) & np.isfinite(z)
-    ix, iy, z, edge_of = ix[inside], iy[inside], z[inside], edge_of[inside]
-    cell = iy * width + ix
+    read = np.zeros(height * width, bool)
+    read[cells] = True
+    inside = (ix >= 0) & (ix < width) & (iy >= 0) & (iy < height)
+    inside[inside] = read[iy[inside] * width + ix[inside]]
+    cell, edge_of, t = iy[inside] * width + ix[inside], edge_of[inside], t[inside]
+    z = depth[edges[candidates, 0]][edge_of] * (1 - t) + depth[edges[candidates, 1]][edge_of] * t
+    finite = np.isfinite(z)
+    cell, edge_of, z = cell[finite], edge_of[finite], z[finite]
     order = np.lexsort((z, cell))  # by cell, nearest first
     cell, edge_of = cell[order], edge_of[order]
     first = np.r_[True, cell[1:] != cell[:-1]]
     owner = np.full(height * width, -1, np.int64)
     owner[cell[first]] = candidates[edge_of[first]]
-    return owner.reshape(height, width)
+    return owner
 
 
-def _snap(outline, owner, pixels, edges, box, radius):
-    """For each outline pixel, the nearest owning edge in a (2r+1)^2 window and the foot on it."""
-    x0, y0, x1, y1 = box
-    offsets = np.arange(-radius, radius + 1)
-    dx, dy = np.meshgrid(offsets, offsets)
-    gx = np.clip(outline[:, 0, None] - x0 + dx.ravel(), 0, x1 - x0 - 1)
-    gy = np.clip(outline[:, 1, None] - y0 + dy.ravel(), 0, y1 - y0 - 1)
-    edge = owner[gy, gx]                                     # (n, w)
+def _snap(outline, edge, pixels, edges):
+    """For each outline pixel, the nearest of the edges `edge` (n, w) owning its window's cells
+    (-1: none) and the foot on it; (-1, any) where the window holds none."""
     centre = outline + 0.5
-    a = pixels[edges[np.maximum(edge, 0), 0]]
-    b = pixels[edges[np.maximum(edge, 0), 1]]
+    owned = edge >= 0
+    a, b = pixels[edges[edge[owned], 0]], pixels[edges[edge[owned], 1]]
     ab = b - a
-    length2 = (ab * ab).sum(axis=2)
+    centres = np.broadcast_to(centre[:, None], edge.shape + (2,))[owned]
+    length2 = (ab * ab).sum(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.clip(np.where(length2 > 0, ((centre[:, None] - a) * ab).sum(axis=2) / length2, 0.0), 0.0, 1.0)
-    foot = a + t[..., None] * ab
-    distance = np.linalg.norm(foot - centre[:, None], axis=2)
-    distance = np.where(edge >= 0, np.nan_to_num(distance, nan=np.inf), np.inf)
+        along = np.clip(np.where(length2 > 0, ((centres - a) * ab).sum(axis=1) / length2, 0.0), 0.0, 1.0)
+    foot = a + along[:, None] * ab
+    distance = np.full(edge.shape, np.inf)
+    distance[owned] = np.nan_to_num(np.linalg.norm(foot - centres, axis=1), nan=np.inf)
+    t = np.zeros(edge.shape)
+    t[owned] = along
     best = np.argmin(distance, axis=1)
     rows = np.arange(len(outline))
     found = np.isfinite(distance[rows, best])

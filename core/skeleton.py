@@ -31,6 +31,7 @@ class Skeleton:
     euler_orders: list = None      # per bone, Blender rotation order of `limits`, e.g. 'XYZ'
     deform: np.ndarray = None      # (J,) bool: the bone moves skin (IK/pole helpers do not)
     _levels: list = field(default=None, repr=False, compare=False)
+    _relative: tuple = field(default=None, repr=False, compare=False)   # (rest it was taken from, relative_rest)
 
     def __post_init__(self):
         count = len(self.names)
@@ -78,12 +79,16 @@ class Skeleton:
         return depth
 
     def relative_rest(self):
-        """inv(rest[parent]) @ rest[i]: each bone's rest frame in its parent's frame."""
-        relative = self.rest.copy()
-        has_parent = self.parents >= 0
-        parents_rest = self.rest[self.parents[has_parent]]
-        relative[has_parent] = np.linalg.inv(parents_rest) @ self.rest[has_parent]
-        return relative
+        """inv(rest[parent]) @ rest[i]: each bone's rest frame in its parent's frame (read-only;
+        taken once per `rest` array, as every forward kinematics needs it)."""
+        if self._relative is None or self._relative[0] is not self.rest:
+            relative = self.rest.copy()
+            has_parent = self.parents >= 0
+            parents_rest = self.rest[self.parents[has_parent]]
+            relative[has_parent] = np.linalg.inv(parents_rest) @ self.rest[has_parent]
+            relative.setflags(write=False)
+            self._relative = (self.rest, relative)
+        return self._relative[1]
 
 
 def _hierarchy_levels(parents):

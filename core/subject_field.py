@@ -21,27 +21,25 @@ from .silhouette import outer_outline
 class SubjectField:
     scale: float             # working pixels per image pixel
     mask: np.ndarray         # (h, w) bool at the working scale
-    sdf: np.ndarray          # (h, w) float32 signed distance, working pixels
-    gradient: np.ndarray     # (h, w, 2) float32 d sdf / d (x, y)
+    sdf: np.ndarray          # (h, w, 3) float32: the signed distance (working pixels), d/dx, d/dy
     outline: np.ndarray      # (m, 2) float outline samples, pixel centres, working pixels
     area: float              # mask area in working pixels
 
     def sample(self, xy):
         """Bilinear sdf and gradient at working-pixel positions (n, 2) (pixel centres at +0.5);
         positions outside the image take the border's value plus the distance beyond it."""
-        h, w = self.sdf.shape
+        h, w = self.sdf.shape[:2]
         x = xy[:, 0] - 0.5
         y = xy[:, 1] - 0.5
         cx, cy = np.clip(x, 0, w - 1.001), np.clip(y, 0, h - 1.001)
         x0, y0 = np.floor(cx).astype(np.int64), np.floor(cy).astype(np.int64)
         fx, fy = (cx - x0)[:, None], (cy - y0)[:, None]
-        values, grads = [], []
-        for field, out in ((self.sdf[..., None], values), (self.gradient, grads)):
-            top = field[y0, x0] * (1 - fx) + field[y0, x0 + 1] * fx
-            bottom = field[y0 + 1, x0] * (1 - fx) + field[y0 + 1, x0 + 1] * fx
-            out.append(top * (1 - fy) + bottom * fy)
+        field = self.sdf
+        top = field[y0, x0] * (1 - fx) + field[y0, x0 + 1] * fx
+        bottom = field[y0 + 1, x0] * (1 - fx) + field[y0 + 1, x0 + 1] * fx
+        value = top * (1 - fy) + bottom * fy
         beyond = np.hypot(x - cx, y - cy)
-        return values[0][:, 0] + beyond, grads[0]
+        return value[:, 0] + beyond, np.ascontiguousarray(value[:, 1:])
 
 
 def subject_field(mask, scale=0.5, outline_step=2):
@@ -60,8 +58,10 @@ def subject_field(mask, scale=0.5, outline_step=2):
     outside = cv2.distanceTransform((~small).astype(np.uint8), cv2.DIST_L2, 5)
     # the outline lies between the last inside and the first outside pixel centres
     sdf = np.where(small, 0.5 - inside, outside - 0.5).astype(np.float32)
-    gx = cv2.Sobel(sdf, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8)
-    gy = cv2.Sobel(sdf, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8)
+    # one array, so that a sample reads the distance and its gradient together
+    field = np.empty(sdf.shape + (3,), np.float32)
+    field[..., 0] = sdf
+    field[..., 1] = cv2.Sobel(sdf, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8)
+    field[..., 2] = cv2.Sobel(sdf, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8)
     outline = outer_outline(small)[::max(1, int(outline_step))] + 0.5
-    return SubjectField(scale, small, sdf, np.dstack([gx, gy]), outline.astype(np.float64),
-                        float(np.count_nonzero(small)))
+    return SubjectField(scale, small, field, outline.astype(np.float64), float(np.count_nonzero(small)))
