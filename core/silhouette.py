@@ -31,12 +31,13 @@ def project(P, points):
 def bounding_box(points, shape, margin=2):
     """(x0, y0, x1, y1) integer box around 2D points, grown by `margin`, clipped to the image."""
     height, width = shape
-    finite = np.isfinite(points).all(axis=1)
-    points = points if finite.all() else points[finite]
+    if not np.isfinite(points).all():
+        points = points[np.isfinite(points).all(axis=1)]
     if not len(points):
         return 0, 0, 0, 0
-    low = np.floor(points.min(axis=0)).astype(int) - margin
-    high = np.ceil(points.max(axis=0)).astype(int) + margin
+    # per coordinate, as reductions over (N, 2)'s short rows are slow
+    low = np.floor([points[:, 0].min(), points[:, 1].min()]).astype(int) - margin
+    high = np.ceil([points[:, 0].max(), points[:, 1].max()]).astype(int) + margin
     return max(low[0], 0), max(low[1], 0), min(high[0], width), min(high[1], height)
 
 
@@ -48,10 +49,10 @@ def rasterize(triangles_2d, shape, box=None):
     if width <= 0 or height <= 0:
         return np.zeros((max(height, 0), max(width, 0)), bool)
     tri = np.asarray(triangles_2d, np.float64)
-    tri = tri[np.isfinite(tri).all(axis=(1, 2))]
-    # corners by height (top, middle, bottom) as (3, F) arrays of x and of y
-    order = np.argsort(tri[:, :, 1], axis=1, kind="stable") + 3 * np.arange(len(tri))[:, None]
-    xs, ys = (tri[:, :, axis].ravel()[order.T] - offset for axis, offset in ((0, x0), (1, y0)))
+    if not np.isfinite(tri).all():
+        tri = tri[np.isfinite(tri).all(axis=(1, 2))]
+    xs, ys = _by_height(tri)
+    xs, ys = xs - x0, ys - y0
     first = np.maximum(np.ceil(ys[0] - 0.5), 0).astype(np.int64)
     last = np.minimum(np.floor(ys[2] - 0.5), height - 1).astype(np.int64)
     rows_per = np.where(ys[2] > ys[0], np.maximum(last - first + 1, 0), 0)
@@ -76,6 +77,20 @@ def rasterize(triangles_2d, shape, box=None):
     coverage = (np.bincount(rows * stride + left, minlength=size)
                 - np.bincount(rows * stride + right + 1, minlength=size))
     return np.cumsum(coverage.reshape(height, stride)[:, :width], axis=1) > 0
+
+
+def _by_height(tri):
+    """The corners of triangles (F, 3, 2) from top to bottom, as (3, F) arrays of x and of y: a
+    stable sort of their y (ties keep the corners' order), by each corner's rank."""
+    y0, y1, y2 = tri[:, 0, 1], tri[:, 1, 1], tri[:, 2, 1]
+    ranks = ((y1 < y0).astype(np.int64) + (y2 < y0), (y0 <= y1).astype(np.int64) + (y2 < y1),
+             (y0 <= y2).astype(np.int64) + (y1 <= y2))
+    index = np.arange(len(tri))
+    xs, ys = np.empty((3, len(tri))), np.empty((3, len(tri)))
+    for corner, rank in enumerate(ranks):
+        xs[rank, index] = tri[:, corner, 0]
+        ys[rank, index] = tri[:, corner, 1]
+    return xs, ys
 
 
 def _edge_x(px, py, qx, qy, y):
@@ -185,12 +200,13 @@ def _edge_owner_image(pixels, depth, edges, candidates, box, spacing, cells):
     x0, y0, x1, y1 = box
     width, height = x1 - x0, y1 - y0
     a, b = pixels[edges[candidates, 0]], pixels[edges[candidates, 1]]
-    length = np.linalg.norm(b - a, axis=1)
+    ab = b - a
+    length = np.sqrt(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1])
     samples = np.floor(np.nan_to_num(length) / spacing).astype(np.int64) + 2
     edge_of = np.repeat(np.arange(len(candidates)), samples)
     starts = np.repeat(np.cumsum(samples) - samples, samples)
     t = (np.arange(len(edge_of)) - starts) / (samples[edge_of] - 1)
-    points = a[edge_of] + t[:, None] * (b - a)[edge_of]
+    points = a[edge_of] + t[:, None] * ab[edge_of]
     ix = np.floor(points[:, 0]).astype(np.int64) - x0
     iy = np.floor(points[:, 1]).astype(np.int64) - y0
     read = np.zeros(height * width, bool)
@@ -217,12 +233,14 @@ def _snap(outline, edge, pixels, edges):
     a, b = pixels[edges[edge[owned], 0]], pixels[edges[edge[owned], 1]]
     ab = b - a
     centres = np.broadcast_to(centre[:, None], edge.shape + (2,))[owned]
-    length2 = (ab * ab).sum(axis=1)
+    length2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
+    to_centre = centres - a
     with np.errstate(divide="ignore", invalid="ignore"):
-        along = np.clip(np.where(length2 > 0, ((centres - a) * ab).sum(axis=1) / length2, 0.0), 0.0, 1.0)
-    foot = a + along[:, None] * ab
+        along = np.clip(np.where(length2 > 0, (to_centre[:, 0] * ab[:, 0] + to_centre[:, 1] * ab[:, 1]) / length2, 0.0),
+                        0.0, 1.0)
+    off = a + along[:, None] * ab - centres
     distance = np.full(edge.shape, np.inf)
-    distance[owned] = np.nan_to_num(np.linalg.norm(foot - centres, axis=1), nan=np.inf)
+    distance[owned] = np.nan_to_num(np.sqrt(off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]), nan=np.inf)
     t = np.zeros(edge.shape)
     t[owned] = along
     best = np.argmin(distance, axis=1)
