@@ -31,12 +31,12 @@ class SubjectField:
         h, w = self.sdf.shape[:2]
         x = xy[:, 0] - 0.5
         y = xy[:, 1] - 0.5
-        cx, cy = np.clip(x, 0, w - 1.001), np.clip(y, 0, h - 1.001)
+        cx, cy = np.minimum(np.maximum(x, 0), w - 1.001), np.minimum(np.maximum(y, 0), h - 1.001)
         x0, y0 = np.floor(cx).astype(np.int64), np.floor(cy).astype(np.int64)
         fx, fy = (cx - x0)[:, None], (cy - y0)[:, None]
-        field = self.sdf
-        top = field[y0, x0] * (1 - fx) + field[y0, x0 + 1] * fx
-        bottom = field[y0 + 1, x0] * (1 - fx) + field[y0 + 1, x0 + 1] * fx
+        field, cell, rest_x = self.sdf.reshape(-1, 3), y0 * w + x0, 1 - fx
+        top = field[cell] * rest_x + field[cell + 1] * fx
+        bottom = field[cell + w] * rest_x + field[cell + w + 1] * fx
         value = top * (1 - fy) + bottom * fy
         beyond = np.hypot(x - cx, y - cy)
         return value[:, 0] + beyond, np.ascontiguousarray(value[:, 1:])
