@@ -123,11 +123,12 @@ def _with_followers(model, old_basis, basis, old_world, rigid):
                 basis[root] = inverse @ rigid @ np.linalg.inv(inverse) @ basis[root]
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     if len(model.followers):
-        for f in model.followers:
-            parent = model.parents[f]
-            motion = world[parent] @ np.linalg.inv(old_world[parent])
-            own = np.linalg.inv(old_basis[f]) @ basis[f]
-            basis[f] = model.inverse_root_rest[slot[int(f)]] @ motion @ old_world[f] @ own
+        followers = model.followers
+        parents = model.parents[followers]
+        motion = world[parents] @ np.linalg.inv(old_world[parents])
+        own = np.linalg.inv(old_basis[followers]) @ basis[followers]
+        slots = [slot[int(f)] for f in followers]
+        basis[followers] = model.inverse_root_rest[slots] @ motion @ old_world[followers] @ own
         world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     return basis, world
 

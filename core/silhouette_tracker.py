@@ -353,7 +353,8 @@ class _FrameFit:
             steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
             turned = turned_bases(basis, world, self.freedoms, rows, steps, self.axes)
             bones = self.freedoms.bones[rows]
-            holds = ~limits.violations(turned.reshape(-1, 4, 4), np.tile(bones, len(steps))).reshape(steps.shape)
+            tested = np.broadcast_to(bones, steps.shape).ravel()
+            holds = ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
             level, column = holds.argmax(axis=0), np.arange(len(rows))
             kept = holds[level, column]
             delta[rows] = np.where(kept, steps[level, column], 0.0)
@@ -487,7 +488,8 @@ def legs_overlap(fit, world, pair):
         tails = heads + world[bones, :3, 1] * model.skeleton.lengths[bones, None]
         points = heads[:, None] * (1 - samples[None, :, None]) + tails[:, None] * samples[None, :, None]
         chains.append(project(fit.P, points.reshape(-1, 3))[0])
-    d2 = ((chains[0][:, None] - chains[1][None]) ** 2).sum(axis=2)
+    offset = chains[0][:, None] - chains[1][None]
+    d2 = offset[..., 0] ** 2 + offset[..., 1] ** 2
     return bool(d2.min() <= fit.settings.swap_overlap_px ** 2)
 
 
