@@ -1,6 +1,6 @@
 """Both trackers side by side on the benchmark's datasets, from the true first-frame pose.
 
-    .venv/bin/python -m bench.tracker_compare [--dataset NAME ...] [--frames N] [--out FILE.json]
+    .venv/bin/python -m bench.tracker_compare [--dataset NAME ...] [--frames N] [--start F ...] [--out FILE.json]
 
 Until `bench.pipeline` runs the trackers from its own fit and segmentation, this isolates the
 tracker: it starts from the rig's true pose on the initial frame, tracks through the dataset's
@@ -145,19 +145,35 @@ def score(model, dataset, bases, frames):
             "angle_error_deg": float(np.nanmean(angle_errors_deg(np.array(angles), angle_truth[frames])))}
 
 
-def compare(dataset_dir, frames=None, trackers=("paper", "silhouette"), overrides=None):
-    """Scores of each tracker on a gltf dataset from its true initial pose."""
+def compare(dataset_dir, frames=None, trackers=("paper", "silhouette"), overrides=None, starts=None):
+    """Scores of each tracker on a gltf dataset from its true pose on the initial frame, or on
+    each of `starts` (runs of `frames` frames from each, scores averaged: these fits are chaotic,
+    so one run is a sample)."""
     from contour_mocap.bench.datasets.contract import Dataset
 
     dataset = Dataset.open(dataset_dir)
     reference = dataset.meta["reference"]
     if reference.get("kind") != "gltf":
         raise SystemExit(f"{dataset.name}: no true first-frame pose (only gltf sets have one)")
-    count = min(len(dataset), frames or len(dataset))
+    if not starts:
+        return _compare_from(dataset, dataset.initial_frame, frames, trackers, overrides)
+    runs = [_compare_from(dataset, start, frames, trackers, overrides) for start in starts]
+    rows = {}
+    for name in trackers:
+        each = [run[name] for run in runs]
+        rows[name] = {key: float(np.mean([row[key] for row in each])) for key in each[0]}
+        rows[name]["pck_0.1_per_start"] = [row["pck_0.1"] for row in each]
+        print(dataset.name, name, "mean of starts", list(starts),
+              json.dumps({k: np.round(v, 3).tolist() for k, v in rows[name].items()}), flush=True)
+    return rows
+
+
+def _compare_from(dataset, start, frames, trackers, overrides):
+    reference = dataset.meta["reference"]
+    count = min(len(dataset), start + frames if frames else len(dataset))
     model, bases = rig_clip(reference["path"], reference["action"], frames=count)
     cameras = dataset.cameras()
     subject = dataset.subject_frame().matrix
-    start = dataset.initial_frame
     order = list(range(start, count))
     masks = [dataset.read_mask(f) for f in order]
     rows = {}
@@ -177,7 +193,7 @@ def compare(dataset_dir, frames=None, trackers=("paper", "silhouette"), override
         rows[name] = {**score(model, dataset, tracked, order[1:]), "fps": len(tracked) / seconds,
                       "cpu_fps": len(tracked) / cpu,
                       "frames": len(tracked), "flagged": flagged}
-        print(dataset.name, name, json.dumps({k: round(v, 3) for k, v in rows[name].items()}), flush=True)
+        print(dataset.name, name, "from", start, json.dumps({k: round(v, 3) for k, v in rows[name].items()}), flush=True)
     return rows
 
 
@@ -186,6 +202,8 @@ def main(argv=None):
     parser.add_argument("--dataset", action="append",
                         help="dataset folder name under bench_out/datasets (default: the gltf Walk sets)")
     parser.add_argument("--frames", type=int, default=None, help="track at most this many frames")
+    parser.add_argument("--start", type=int, action="append", dest="starts",
+                        help="start from the true pose of this frame (repeat: scores averaged over the runs)")
     parser.add_argument("--tracker", action="append", choices=sorted(TRACKERS))
     parser.add_argument("--out", type=Path, default=None, help="write the scores as JSON")
     parser.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
@@ -196,7 +214,8 @@ def main(argv=None):
     if unknown:
         parser.error(f"no tracker has the setting(s) {', '.join(unknown)}")
     names = args.dataset or ["gltf_Husky.glb_Walk", "gltf_Fox.glb_Walk"]
-    results = {name: compare(DATASETS / name, args.frames, tuple(args.tracker or ("paper", "silhouette")), overrides)
+    results = {name: compare(DATASETS / name, args.frames, tuple(args.tracker or ("paper", "silhouette")), overrides,
+                             args.starts)
                for name in names}
     if args.out:
         args.out.write_text(json.dumps(results, indent=1) + "\n")
