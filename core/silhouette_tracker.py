@@ -17,9 +17,10 @@ Hard constraints: locked bones are no freedoms at all; a step that breaks a join
 halved for the offending bones until it holds (or dropped, and the bone held for the rest of
 the solve). Legs of a left/right pair that overlap in the image are re-fitted from the swapped
 hypothesis (their joint angles exchanged) and the better fit is kept; how close the two came
-lowers the frame's confidence. The whole body also turns in the plane about the root (tilt,
-about subject z: sitting up, rearing) when the rig's root bone carries no skin and so is no
-freedom of its own. Out of the plane: root yaw (about subject y, on by default),
+lowers the frame's confidence. A leg without outline points (hidden) while its partner has
+some is held towards the partner's joint angles. The whole body also turns in the plane about
+the root (tilt, about subject z: sitting up, rearing) when the rig's root bone carries no skin
+and so is no freedom of its own. Out of the plane: root yaw (about subject y, on by default),
 root depth (along subject z, held near the Subject Plane; on) and leg abduction (about
 subject x; off); the tail is tracked unless `track_tail` is off. Before the fit, the whole body
 is shifted to where its silhouette overlaps the mask best (fast subjects); joint pins, when the
@@ -76,6 +77,7 @@ class SilhouetteTrackerSettings:
     pin_weight: float = 2.0             # artist pins (bone ends at pixels) against the contour terms
     register_px: float = 40.0           # search radius of the whole-body shift before the fit (0: off)
     register_gain: float = 0.02         # IoU the shift must gain to be taken
+    hidden_leg_deg: float = 15.0        # sigma holding a leg without outline points to its partner's angles (0: off)
     swap_test: bool = True              # refit overlapping leg pairs from the swapped hypothesis
     swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
     swap_margin: float = 0.05           # the swap wins only if it costs this share less
@@ -315,6 +317,31 @@ class _FrameFit:
             inverse_var[row] += anchor
         return inverse_var, centre
 
+    def hidden_leg_prior(self, world, current, inverse_var, centre):
+        """The prior with a leg that has no outline points while its partner has some held
+        towards the partner's joint angles (`hidden_leg_deg`). A far leg the silhouette does not
+        show is most often behind its partner; left free it drifts with the prior, or folds into
+        the body where no contour term reaches it, and the subject's leg it should cover is
+        pulled at by the wrong parts."""
+        used = np.bincount(current.component[current.use_m], minlength=len(COMPONENT_NAMES))
+        rows = self.freedoms.bones
+        anchor = np.zeros(self.freedoms.size)
+        target = np.zeros(self.freedoms.size)
+        for pair in LEG_PAIRS:
+            for leg, partner in (pair, pair[::-1]):
+                if used[leg] >= 3 or used[partner] < 3:
+                    continue
+                chosen = np.zeros(self.freedoms.size, bool)
+                chosen[:len(rows)] = (self.model.components[rows] == leg) & (self.freedoms.axes == 2)
+                delta = swapped_increment(self.model, world, self.freedoms, self.axes, pair)
+                target[chosen] = delta[chosen]
+                anchor[chosen] = 1.0 / np.radians(self.settings.hidden_leg_deg) ** 2
+                self.counts["hidden_legs"] = self.counts.get("hidden_legs", 0) + 1
+        if not anchor.any():
+            return inverse_var, centre
+        combined = inverse_var + anchor
+        return combined, (inverse_var * centre + anchor * target) / combined
+
     def root_image_rates(self, world):
         """The root's position and (2, 2) image motion in working pixels per metre of root
         translation along subject x (column 0) and y (column 1), by a millimetre's difference."""
@@ -357,6 +384,8 @@ class _FrameFit:
         limits = LimitTest(self.model, basis)
         total = np.zeros(self.freedoms.size)
         current = self.linearize(basis, world)
+        if settings.hidden_leg_deg > 0:
+            inverse_var, centre = self.hidden_leg_prior(world, current, inverse_var, centre)
         cost = current.cost + 0.5 * float((inverse_var * centre ** 2).sum())
         lam = settings.damping
         max_step = np.radians(settings.max_step_deg)

@@ -197,6 +197,38 @@ def test_joint_pins_pull_bone_ends_onto_their_markers(gallop):
     assert errors[True].mean() < 0.5 * errors[False].mean()
 
 
+def test_a_leg_folded_into_the_body_is_brought_back_by_its_partner(gallop):
+    """A foreleg turned up into the torso has no outline points, so no contour term reaches it:
+    without the hidden-leg prior it stays folded; held towards its partner's joint angles it
+    comes out where the silhouette's legs are, and the contour fit places it."""
+    from contour_mocap.core.components import LEFT_FORELEG
+    from contour_mocap.core.fit import joints_of
+
+    model, bases, projections, masks = gallop
+    fit = silhouette_tracker._FrameFit(model, masks[1], projections[1], SUBJECT,
+                                       silhouette_tracker.SilhouetteTrackerSettings())
+    world = fit.world_of(bases[0])
+    rows = np.flatnonzero((model.components[fit.freedoms.bones] == LEFT_FORELEG) & (fit.freedoms.axes == 2))
+    top = rows[np.argmin(model.depth[fit.freedoms.bones[rows]])]
+    delta = np.zeros(fit.freedoms.size)
+    delta[top] = np.radians(-120)
+    basis, world = silhouette_tracker.apply_increment(model, bases[0], world, fit.freedoms, delta, fit.axes)
+    folded = fit.linearize(basis, world)
+    assert np.count_nonzero(folded.use_m & (folded.component == LEFT_FORELEG)) < 3     # really hidden
+    paw = int(max(np.flatnonzero(model.components == LEFT_FORELEG), key=lambda b: model.depth[b]))
+    truth = joints_of(model, fit.world_of(bases[1]), projections[1])[1][paw]
+    errors = {}
+    for sigma in (0.0, 10.0):
+        settings = silhouette_tracker.SilhouetteTrackerSettings(hidden_leg_deg=sigma)
+        result = silhouette_tracker.track_frame(model, silhouette_tracker.SilhouetteState(basis, None), masks[1],
+                                                projections[1], SUBJECT, settings)
+        errors[sigma] = float(np.linalg.norm(joints_of(model, fit.world_of(result.basis), projections[1])[1][paw]
+                                             - truth))
+    print("folded foreleg's paw error (px): without the prior", round(errors[0.0], 1), "with", round(errors[10.0], 1))
+    # measured: 90.1 without, 14.7 with
+    assert errors[10.0] < 25.0 and errors[0.0] > 3 * errors[10.0]
+
+
 def _moved_clip(model, basis, P, steps):
     """Poses of `basis` moved rigidly by the running sum of `steps` (subject x, y, z in metres),
     and their silhouettes through the fixed projection P."""
