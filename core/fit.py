@@ -323,12 +323,14 @@ def _refine(model, basis, mask, P, subject_frame, pins, iterations):
     against the outline distance (and the pins), joint limits and locked bones kept. The search
     steps one freedom at a time on pixel counts and stalls a few degrees short; the contour fit
     has gradients but needs a start this close. The body stays facing along the Subject Plane
-    and in it (no yaw, no depth): the fit's global scale stands for the distance."""
+    and in it (no yaw, no depth): the fit's global scale stands for the distance. A leg the
+    silhouette does not show is left to the pins (no pull towards its partner: that is a
+    tracking prior)."""
     from .silhouette_tracker import SilhouetteState, SilhouetteTrackerSettings, track_frame
 
     settings = SilhouetteTrackerSettings(iterations=iterations, refresh_every=3, prior_deg=90.0, prior_px=60.0,
                                          velocity_share=0.0, root_yaw=False, root_depth=False,
-                                         register_px=0.0)
+                                         register_px=0.0, hidden_leg_deg=0.0)
     start = SilhouetteState(np.asarray(basis, np.float64), None)
     return track_frame(model, start, mask, P, subject_frame, settings, pins=pins).basis
 
