@@ -82,6 +82,7 @@ class SilhouetteTrackerSettings:
     swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
     swap_margin: float = 0.05           # the swap wins only if it costs this share less
     swap_iterations: int = 2
+    swap_lower: bool = True             # also swap only the bones below each leg's top (the legs crossed below it)
     min_confidence: float = 0.5         # frames below are flagged
 
     def __post_init__(self):
@@ -474,16 +475,29 @@ def _in_plane_angles(world, lengths, axes):
     return np.arctan2(local[:, 1], local[:, 0])
 
 
-def swapped_increment(model, world, freedoms, axes, pair):
-    """The increment exchanging the in-plane joint angles of a leg pair's mirrored bones."""
+def _below_top(model, freedoms, pair, skip):
+    """(R,) bool: the freedoms' bones of the pair at least `skip` levels below their leg's top free bone."""
+    keep = np.zeros(len(freedoms.bones), bool)
+    for leg in pair:
+        rows = np.flatnonzero(model.components[freedoms.bones] == leg)
+        if len(rows):
+            depth = model.depth[freedoms.bones[rows]]
+            keep[rows[depth - depth.min() >= skip]] = True
+    return keep
+
+
+def swapped_increment(model, world, freedoms, axes, pair, skip=0):
+    """The increment exchanging the in-plane joint angles of a leg pair's mirrored bones (those
+    `skip` levels or more below the leg's top: 0 swaps the whole legs)."""
     angles = _in_plane_angles(world, model.skeleton.lengths, axes)
     parents = model.parents
     joint = angles - np.where(parents >= 0, angles[np.maximum(parents, 0)], 0.0)
     mirror = model.skeleton.mirror
     delta = np.zeros(freedoms.size)
+    lower = _below_top(model, freedoms, pair, skip)
     for row, (bone, axis) in enumerate(zip(freedoms.bones, freedoms.axes)):
         partner = mirror[bone]
-        if axis == 2 and model.components[bone] in pair and partner >= 0:
+        if axis == 2 and model.components[bone] in pair and partner >= 0 and lower[row]:
             delta[row] = (joint[partner] - joint[bone] + np.pi) % (2 * np.pi) - np.pi
     return delta
 
@@ -506,13 +520,14 @@ def legs_overlap(fit, world, pair):
     return bool(d2.min() <= fit.settings.swap_overlap_px ** 2)
 
 
-def _swap_velocity(model, freedoms, velocity, pair):
+def _swap_velocity(model, freedoms, velocity, pair, skip=0):
     velocity = velocity.copy()
+    lower = _below_top(model, freedoms, pair, skip)
     index = {(int(b), int(a)): row for row, (b, a) in enumerate(zip(freedoms.bones, freedoms.axes))}
     for row, (bone, axis) in enumerate(zip(freedoms.bones, freedoms.axes)):
         partner = model.skeleton.mirror[bone]
         other = index.get((int(partner), int(axis)))
-        if model.components[bone] in pair and other is not None and other > row:
+        if model.components[bone] in pair and other is not None and other > row and lower[row]:
             velocity[row], velocity[other] = velocity[other], velocity[row]
     return velocity
 
@@ -571,18 +586,21 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
             if not legs_overlap(fit, best.world, pair):
                 continue
             fit.counts["swap_tests"] += 1
-            delta = swapped_increment(model, best.world, fit.freedoms, fit.axes, pair)
-            if not delta.any():
-                continue
-            b, w, delta = fit.step_with_limits(best.basis, best.world, delta, LimitTest(model, best.basis))
-            other, other_total = fit.solve(b, w, settings.swap_iterations, final_outline=False)
-            base = max(best.cost, 1e-12)
-            closeness = 1.0 - min(abs(other.cost - best.cost) / (settings.swap_margin * base), 1.0)
-            if other.cost < best.cost * (1 - settings.swap_margin):
-                best = other if other.model_mask is not None else fit.linearize(other.basis, other.world)
-                motion = _swap_velocity(model, fit.freedoms, motion, pair) + other_total
-                swapped.append(pair)
-            ambiguity = max(ambiguity, closeness)
+            reference, reference_motion = best, motion
+            for skip in (0, 1) if settings.swap_lower else (0,):
+                delta = swapped_increment(model, reference.world, fit.freedoms, fit.axes, pair, skip)
+                if not delta.any():
+                    continue
+                b, w, delta = fit.step_with_limits(reference.basis, reference.world, delta,
+                                                   LimitTest(model, reference.basis))
+                other, other_total = fit.solve(b, w, settings.swap_iterations, final_outline=False)
+                base = max(reference.cost, 1e-12)
+                closeness = 1.0 - min(abs(other.cost - reference.cost) / (settings.swap_margin * base), 1.0)
+                if other.cost < best.cost * (1 - settings.swap_margin):
+                    best = other if other.model_mask is not None else fit.linearize(other.basis, other.world)
+                    motion = _swap_velocity(model, fit.freedoms, reference_motion, pair, skip) + other_total
+                    swapped = [p for p in swapped if p != pair] + [pair]
+                ambiguity = max(ambiguity, closeness)
     errors, valid = best.component_errors()
     iou = best.iou(fit)
     confidence = _confidence(iou, best.mean_residual(), ambiguity, settings)
