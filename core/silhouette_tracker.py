@@ -17,9 +17,10 @@ Hard constraints: locked bones are no freedoms at all; a step that breaks a join
 halved for the offending bones until it holds (or dropped, and the bone held for the rest of
 the solve). Legs of a left/right pair that overlap in the image are re-fitted from the swapped
 hypothesis (their joint angles exchanged) and the better fit is kept; how close the two came
-lowers the frame's confidence. The whole body also turns in the plane about the root (tilt,
-about subject z: sitting up, rearing) when the rig's root bone carries no skin and so is no
-freedom of its own. Out of the plane: root yaw (about subject y, on by default),
+lowers the frame's confidence. A leg without outline points (hidden) while its partner has
+some is held towards the partner's joint angles. The whole body also turns in the plane about
+the root (tilt, about subject z: sitting up, rearing) when the rig's root bone carries no skin
+and so is no freedom of its own. Out of the plane: root yaw (about subject y, on by default),
 root depth (along subject z, held near the Subject Plane; on) and leg abduction (about
 subject x; off); the tail is tracked unless `track_tail` is off. Before the fit, the whole body
 is shifted to where its silhouette overlaps the mask best (fast subjects); joint pins, when the
@@ -76,10 +77,12 @@ class SilhouetteTrackerSettings:
     pin_weight: float = 2.0             # artist pins (bone ends at pixels) against the contour terms
     register_px: float = 40.0           # search radius of the whole-body shift before the fit (0: off)
     register_gain: float = 0.02         # IoU the shift must gain to be taken
+    hidden_leg_deg: float = 15.0        # sigma holding a leg without outline points to its partner's angles (0: off)
     swap_test: bool = True              # refit overlapping leg pairs from the swapped hypothesis
     swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
     swap_margin: float = 0.05           # the swap wins only if it costs this share less
     swap_iterations: int = 2
+    swap_lower: bool = True             # also swap only the bones below each leg's top (the legs crossed below it)
     min_confidence: float = 0.5         # frames below are flagged
 
     def __post_init__(self):
@@ -325,6 +328,31 @@ class _FrameFit:
             inverse_var[row] += anchor
         return inverse_var, centre
 
+    def hidden_leg_prior(self, world, current, inverse_var, centre):
+        """The prior with a leg that has no outline points while its partner has some held
+        towards the partner's joint angles (`hidden_leg_deg`). A far leg the silhouette does not
+        show is most often behind its partner; left free it drifts with the prior, or folds into
+        the body where no contour term reaches it, and the subject's leg it should cover is
+        pulled at by the wrong parts."""
+        used = np.bincount(current.component[current.use_m], minlength=len(COMPONENT_NAMES))
+        rows = self.freedoms.bones
+        anchor = np.zeros(self.freedoms.size)
+        target = np.zeros(self.freedoms.size)
+        for pair in LEG_PAIRS:
+            for leg, partner in (pair, pair[::-1]):
+                if used[leg] >= 3 or used[partner] < 3:
+                    continue
+                chosen = np.zeros(self.freedoms.size, bool)
+                chosen[:len(rows)] = (self.model.components[rows] == leg) & (self.freedoms.axes == 2)
+                delta = swapped_increment(self.model, world, self.freedoms, self.axes, pair)
+                target[chosen] = delta[chosen]
+                anchor[chosen] = 1.0 / np.radians(self.settings.hidden_leg_deg) ** 2
+                self.counts["hidden_legs"] = self.counts.get("hidden_legs", 0) + 1
+        if not anchor.any():
+            return inverse_var, centre
+        combined = inverse_var + anchor
+        return combined, (inverse_var * centre + anchor * target) / combined
+
     def root_image_rates(self, world):
         """The root's position and (2, 2) image motion in working pixels per metre of root
         translation along subject x (column 0) and y (column 1), by a millimetre's difference."""
@@ -372,6 +400,8 @@ class _FrameFit:
         limits = LimitTest(self.model, basis)
         total = np.zeros(self.freedoms.size)
         current = self.linearize(basis, world)
+        if settings.hidden_leg_deg > 0:
+            inverse_var, centre = self.hidden_leg_prior(world, current, inverse_var, centre)
         cost = current.cost + 0.5 * float((inverse_var * centre ** 2).sum())
         lam = settings.damping
         max_step = np.radians(settings.max_step_deg)
@@ -460,16 +490,29 @@ def _in_plane_angles(world, lengths, axes):
     return np.arctan2(local[:, 1], local[:, 0])
 
 
-def swapped_increment(model, world, freedoms, axes, pair):
-    """The increment exchanging the in-plane joint angles of a leg pair's mirrored bones."""
+def _below_top(model, freedoms, pair, skip):
+    """(R,) bool: the freedoms' bones of the pair at least `skip` levels below their leg's top free bone."""
+    keep = np.zeros(len(freedoms.bones), bool)
+    for leg in pair:
+        rows = np.flatnonzero(model.components[freedoms.bones] == leg)
+        if len(rows):
+            depth = model.depth[freedoms.bones[rows]]
+            keep[rows[depth - depth.min() >= skip]] = True
+    return keep
+
+
+def swapped_increment(model, world, freedoms, axes, pair, skip=0):
+    """The increment exchanging the in-plane joint angles of a leg pair's mirrored bones (those
+    `skip` levels or more below the leg's top: 0 swaps the whole legs)."""
     angles = _in_plane_angles(world, model.skeleton.lengths, axes)
     parents = model.parents
     joint = angles - np.where(parents >= 0, angles[np.maximum(parents, 0)], 0.0)
     mirror = model.skeleton.mirror
     delta = np.zeros(freedoms.size)
+    lower = _below_top(model, freedoms, pair, skip)
     for row, (bone, axis) in enumerate(zip(freedoms.bones, freedoms.axes)):
         partner = mirror[bone]
-        if axis == 2 and model.components[bone] in pair and partner >= 0:
+        if axis == 2 and model.components[bone] in pair and partner >= 0 and lower[row]:
             delta[row] = (joint[partner] - joint[bone] + np.pi) % (2 * np.pi) - np.pi
     return delta
 
@@ -493,13 +536,14 @@ def legs_overlap(fit, world, pair):
     return bool(d2.min() <= fit.settings.swap_overlap_px ** 2)
 
 
-def _swap_velocity(model, freedoms, velocity, pair):
+def _swap_velocity(model, freedoms, velocity, pair, skip=0):
     velocity = velocity.copy()
+    lower = _below_top(model, freedoms, pair, skip)
     index = {(int(b), int(a)): row for row, (b, a) in enumerate(zip(freedoms.bones, freedoms.axes))}
     for row, (bone, axis) in enumerate(zip(freedoms.bones, freedoms.axes)):
         partner = model.skeleton.mirror[bone]
         other = index.get((int(partner), int(axis)))
-        if model.components[bone] in pair and other is not None and other > row:
+        if model.components[bone] in pair and other is not None and other > row and lower[row]:
             velocity[row], velocity[other] = velocity[other], velocity[row]
     return velocity
 
@@ -558,18 +602,21 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
             if not legs_overlap(fit, best.world, pair):
                 continue
             fit.counts["swap_tests"] += 1
-            delta = swapped_increment(model, best.world, fit.freedoms, fit.axes, pair)
-            if not delta.any():
-                continue
-            b, w, delta = fit.step_with_limits(best.basis, best.world, delta, LimitTest(model, best.basis))
-            other, other_total = fit.solve(b, w, settings.swap_iterations, final_outline=False)
-            base = max(best.cost, 1e-12)
-            closeness = 1.0 - min(abs(other.cost - best.cost) / (settings.swap_margin * base), 1.0)
-            if other.cost < best.cost * (1 - settings.swap_margin):
-                best = other if other.model_mask is not None else fit.linearize(other.basis, other.world)
-                motion = _swap_velocity(model, fit.freedoms, motion, pair) + other_total
-                swapped.append(pair)
-            ambiguity = max(ambiguity, closeness)
+            reference, reference_motion = best, motion
+            for skip in (0, 1) if settings.swap_lower else (0,):
+                delta = swapped_increment(model, reference.world, fit.freedoms, fit.axes, pair, skip)
+                if not delta.any():
+                    continue
+                b, w, delta = fit.step_with_limits(reference.basis, reference.world, delta,
+                                                   LimitTest(model, reference.basis))
+                other, other_total = fit.solve(b, w, settings.swap_iterations, final_outline=False)
+                base = max(reference.cost, 1e-12)
+                closeness = 1.0 - min(abs(other.cost - reference.cost) / (settings.swap_margin * base), 1.0)
+                if other.cost < best.cost * (1 - settings.swap_margin):
+                    best = other if other.model_mask is not None else fit.linearize(other.basis, other.world)
+                    motion = _swap_velocity(model, fit.freedoms, reference_motion, pair, skip) + other_total
+                    swapped = [p for p in swapped if p != pair] + [pair]
+                ambiguity = max(ambiguity, closeness)
     errors, valid = best.component_errors()
     iou = best.iou(fit)
     confidence = _confidence(iou, best.mean_residual(), ambiguity, settings)
