@@ -247,7 +247,9 @@ def test_smoothing_keeps_artist_keys_bit_for_bit(blender, scene_file, tmp_path):
 
 def test_tracked_action_exports_to_bvh_and_reads_back(blender, scene_file, tmp_path):
     """Blender's own BVH exporter takes the tracked action unchanged; reimported, the joints move
-    the same way (BVH is offsets + rotations, so positions are compared up to the root's place)."""
+    the same way (BVH is offsets + rotations, so positions are compared up to the root's place,
+    and relative to each rig's size: BVH holds no pose scale, so the fit's overall scale, its
+    stand-in for the camera distance, is not carried)."""
     bpy = blender
     _, blend = scene_file
     scene, armature = _fitted(bpy, blend, tmp_path, 6)
@@ -269,11 +271,12 @@ def test_tracked_action_exports_to_bvh_and_reads_back(blender, scene_file, tmp_p
         return heads - heads[0]
 
     size = np.ptp(joints(armature, 1), axis=0).max()
+    imported_size = np.ptp(joints(imported, 1), axis=0).max()
     for frame in (2, 4, 7):
-        motion_original = joints(armature, frame) - joints(armature, 1)
-        motion_imported = joints(imported, frame) - joints(imported, 1)
-        assert np.abs(motion_original).max() > 1e-3 * size
-        assert np.abs(motion_original - motion_imported).max() < 0.02 * size, frame
+        motion_original = (joints(armature, frame) - joints(armature, 1)) / size
+        motion_imported = (joints(imported, frame) - joints(imported, 1)) / imported_size
+        assert np.abs(motion_original).max() > 1e-3
+        assert np.abs(motion_original - motion_imported).max() < 0.02, frame
 
 
 def test_undo_restores_the_action_before_tracking(blender, scene_file, tmp_path):
