@@ -339,12 +339,13 @@ class _FrameFit:
         anchor = np.zeros(self.freedoms.size)
         target = np.zeros(self.freedoms.size)
         for pair in LEG_PAIRS:
-            for leg, partner in (pair, pair[::-1]):
-                if used[leg] >= 3 or used[partner] < 3:
-                    continue
+            hidden = [leg for leg, partner in (pair, pair[::-1]) if used[leg] < 3 <= used[partner]]
+            if not hidden:
+                continue
+            delta = swapped_increment(self.model, world, self.freedoms, self.axes, pair)
+            for leg in hidden:
                 chosen = np.zeros(self.freedoms.size, bool)
                 chosen[:len(rows)] = (self.model.components[rows] == leg) & (self.freedoms.axes == 2)
-                delta = swapped_increment(self.model, world, self.freedoms, self.axes, pair)
                 target[chosen] = delta[chosen]
                 anchor[chosen] = 1.0 / np.radians(self.settings.hidden_leg_deg) ** 2
                 self.counts["hidden_legs"] = self.counts.get("hidden_legs", 0) + 1
