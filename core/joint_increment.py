@@ -21,14 +21,15 @@ from .skeleton import forward_kinematics
 
 @dataclass(frozen=True)
 class Freedoms:
-    """The increment's layout: rotations (bone, axis column of the subject frame), then root
-    translation along subject x and y, then optional translation along subject z (towards or
-    away from a camera facing the plane: the subject grows or shrinks in the image), then the
-    optional whole-body turns about the root's head: tilt about subject z (in the plane: a dog
-    sitting up, rearing) and yaw about subject y."""
+    """The increment's layout: rotations (bone, axis column of the body axes, see FreedomAxes),
+    then root translation along subject x and y, then optional translation along subject z
+    (towards or away from a camera facing the plane: the subject grows or shrinks in the image),
+    then the optional whole-body turns about the root's head: tilt about the body's z (a dog
+    sitting up, rearing) and yaw about subject y. `axes` arguments below are FreedomAxes, or one
+    (3, 3) array of the subject axes serving as both."""
 
     bones: np.ndarray        # (R,) bone per rotation
-    axes: np.ndarray         # (R,) 0, 1, 2: subject x, y or z
+    axes: np.ndarray         # (R,) 0, 1, 2: the body's x, y or z
     translate: bool = True
     yaw: bool = False
     depth: bool = False
@@ -37,6 +38,39 @@ class Freedoms:
     @property
     def size(self):
         return len(self.bones) + 2 * self.translate + self.depth + self.tilt + self.yaw
+
+
+@dataclass(frozen=True)
+class FreedomAxes:
+    """The world directions of the freedoms, as (3, 3) columns x, y, z: `plane`, the Subject
+    Plane's axes, which the root moves along and yaws about; `body`, the plane's axes turned
+    about its up axis by the body's heading since it stood side-on in the plane, which the bones
+    and the whole-body tilt turn about. Side-on the two agree; on an animal that has turned towards the camera a
+    leg still swings in its own sagittal plane and the tilt still pitches the body, where turns
+    about the plane's normal would roll it onto its side."""
+
+    plane: np.ndarray
+    body: np.ndarray
+
+    @staticmethod
+    def of(axes):
+        """FreedomAxes from FreedomAxes, or from one (3, 3) array serving as both."""
+        return axes if isinstance(axes, FreedomAxes) else FreedomAxes(axes, axes)
+
+    @staticmethod
+    def heading(plane, turn):
+        """The plane's axes with the body's turned about the plane's up axis as far as the world
+        rotation `turn` (3, 3) turns the plane's forward axis round it (its heading; its tilt
+        and roll are left out, so the bones' axis stays level)."""
+        x, y = plane[:, 0], plane[:, 1]
+        forward = turn @ x
+        level = forward - (forward @ y) * y
+        length = np.linalg.norm(level)
+        if length < 1e-9:                   # pointing straight up or down: no heading
+            return FreedomAxes(plane, plane)
+        level = level / length
+        side = np.sign(np.linalg.det(plane)) * np.cross(level, y)
+        return FreedomAxes(plane, np.column_stack([level, y, side]))
 
 
 def local_axis_rotations(world, bones, axes_world, angles):
@@ -54,14 +88,14 @@ def local_axis_rotations(world, bones, axes_world, angles):
     return out
 
 
-def turned_bases(basis, world, freedoms, rows, angles, subject_axes):
+def turned_bases(basis, world, freedoms, rows, angles, axes):
     """(..., len(rows), 4, 4): the bases of the bones of rotation `rows` turned by `angles`
-    (..., len(rows)) about the rows' subject axes, without kinematics (a joint-limit test needs
+    (..., len(rows)) about the rows' body axes, without kinematics (a joint-limit test needs
     only the bones' own bases). A bone with two rows (leg abduction) has both composed on, in
     row order, in the entries of each."""
     bones = freedoms.bones[rows]
     angles = np.asarray(angles, np.float64)
-    axes = np.broadcast_to(subject_axes[:, freedoms.axes[rows]].T, angles.shape + (3,))
+    axes = np.broadcast_to(FreedomAxes.of(axes).body[:, freedoms.axes[rows]].T, angles.shape + (3,))
     local = local_axis_rotations(world, np.broadcast_to(bones, angles.shape).ravel(), axes.reshape(-1, 3),
                                  angles.ravel()).reshape(angles.shape + (4, 4))
     if len(np.unique(bones)) == len(bones):
@@ -73,35 +107,36 @@ def turned_bases(basis, world, freedoms, rows, angles, subject_axes):
     return turned
 
 
-def rotated_basis(basis, world, freedoms, delta, subject_axes):
+def rotated_basis(basis, world, freedoms, delta, axes):
     """A copy of `basis` with the increment's bone rotations composed on."""
     basis = basis.copy()
     rows = np.flatnonzero(delta[:len(freedoms.bones)])
     if len(rows):
-        basis[freedoms.bones[rows]] = turned_bases(basis, world, freedoms, rows, delta[rows], subject_axes)
+        basis[freedoms.bones[rows]] = turned_bases(basis, world, freedoms, rows, delta[rows], axes)
     return basis
 
 
-def apply_increment(model, basis, world, freedoms, delta, subject_axes, rotated=None):
+def apply_increment(model, basis, world, freedoms, delta, axes, rotated=None):
     """The pose (basis, world) after `delta` (freedoms.size,) from (basis, world). rotated: the
     basis with the increment's bone rotations already composed on, when the caller has it."""
     old_basis = basis
-    basis = rotated_basis(basis, world, freedoms, delta, subject_axes) if rotated is None else rotated.copy()
+    basis = rotated_basis(basis, world, freedoms, delta, axes) if rotated is None else rotated.copy()
+    axes = FreedomAxes.of(axes)
     count = len(freedoms.bones)
     rigid = np.eye(4)
     index = count
     if freedoms.translate:
-        rigid[:3, 3] = subject_axes[:, 0] * delta[index] + subject_axes[:, 1] * delta[index + 1]
+        rigid[:3, 3] = axes.plane[:, 0] * delta[index] + axes.plane[:, 1] * delta[index + 1]
         index += 2
     if freedoms.depth:
-        rigid[:3, 3] += subject_axes[:, 2] * delta[index]
+        rigid[:3, 3] += axes.plane[:, 2] * delta[index]
         index += 1
     head = world[model.root_frames[0], :3, 3]
-    for used, axis in ((freedoms.tilt, 2), (freedoms.yaw, 1)):
+    for used, axis in ((freedoms.tilt, axes.body[:, 2]), (freedoms.yaw, axes.plane[:, 1])):
         if used:
             if delta[index]:
                 turn = np.eye(4)
-                turn[:3, :3] = axis_angle_matrix(subject_axes[:, axis], delta[index])
+                turn[:3, :3] = axis_angle_matrix(axis, delta[index])
                 turn[:3, 3] = head - turn[:3, :3] @ head
                 rigid = rigid @ turn
             index += 1
@@ -133,14 +168,14 @@ def _with_followers(model, old_basis, basis, old_world, rigid):
     return basis, world
 
 
-def point_jacobian(model, world, freedoms, subject_axes, points, joints, coefficients, P):
+def point_jacobian(model, world, freedoms, axes, points, joints, coefficients, P):
     """(n, 2, N) derivative of the pixels of skinned points.
 
     points: (n, M, 3) each point's per-influence skinned position times its coefficient (the
     skin weight times the edge interpolation), joints (n, M) the influence bones, coefficients
     (n, M); their sums over M are the points' world positions. P: (3, 4) projection.
     """
-    return SkinnedPoints(model, freedoms, joints, coefficients).jacobian(world, subject_axes, points, P)
+    return SkinnedPoints(model, freedoms, joints, coefficients).jacobian(world, axes, points, P)
 
 
 class SkinnedPoints:
@@ -161,10 +196,11 @@ class SkinnedPoints:
                            minlength=n * count).reshape(n, count)
         self.mass = mass @ self.subtree                                              # (n, R)
 
-    def jacobian(self, world, subject_axes, points, P, position=None):
+    def jacobian(self, world, axes, points, P, position=None):
         """(n, 2, N) derivative of the points' pixels at `points` (n, M, 3); position: their
         sums over M when the caller has them."""
         model, freedoms = self.model, self.freedoms
+        axes = FreedomAxes.of(axes)
         position = points.sum(axis=1) if position is None else position        # (n, 3)
         n = len(position)
         columns = []
@@ -173,15 +209,15 @@ class SkinnedPoints:
             first = np.bincount(self.cell, points.ravel(), minlength=self.size).reshape(n * 3, -1) @ self.subtree
             heads = world[freedoms.bones, :3, 3]                               # (R, 3)
             arm = first.reshape(n, 3, -1) - self.mass[:, None] * heads.T         # (n, 3, R)
-            columns.append(_cross(subject_axes[:, freedoms.axes], arm.transpose(1, 0, 2)))
+            columns.append(_cross(axes.body[:, freedoms.axes], arm.transpose(1, 0, 2)))
         if freedoms.translate:
-            columns.append(np.broadcast_to(subject_axes[:, :2].T, (n, 2, 3)))
+            columns.append(np.broadcast_to(axes.plane[:, :2].T, (n, 2, 3)))
         if freedoms.depth:
-            columns.append(np.broadcast_to(subject_axes[:, 2], (n, 1, 3)))
+            columns.append(np.broadcast_to(axes.plane[:, 2], (n, 1, 3)))
         arm = position - world[model.root_frames[0], :3, 3]
-        for used, axis in ((freedoms.tilt, 2), (freedoms.yaw, 1)):
+        for used, axis in ((freedoms.tilt, axes.body[:, 2]), (freedoms.yaw, axes.plane[:, 1])):
             if used:
-                columns.append(_cross(subject_axes[:, axis], arm.T)[:, None])
+                columns.append(_cross(axis, arm.T)[:, None])
         velocity = np.concatenate(columns, axis=1)                              # (n, N, 3)
         homogeneous = position @ P[:, :3].T + P[:, 3]
         w = homogeneous[:, 2:]

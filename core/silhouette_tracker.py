@@ -39,7 +39,7 @@ import numpy as np
 from .components import COMPONENT_NAMES, LEFT_FORELEG, LEFT_HIND_LEG, RIGHT_FORELEG, RIGHT_HIND_LEG, TAIL
 from .errors import InputError
 from .fit import silhouette_triangles
-from .joint_increment import Freedoms, LimitTest, SkinnedPoints, apply_increment, point_jacobian, turned_bases
+from .joint_increment import FreedomAxes, Freedoms, LimitTest, SkinnedPoints, apply_increment, point_jacobian, turned_bases
 from .metrics import silhouette_iou
 from .silhouette import bounding_box, model_contour, project, rasterize
 from .skeleton import forward_kinematics
@@ -78,6 +78,7 @@ class SilhouetteTrackerSettings:
     register_px: float = 40.0           # search radius of the whole-body shift before the fit (0: off)
     register_gain: float = 0.02         # IoU the shift must gain to be taken
     hidden_leg_deg: float = 15.0        # sigma holding a leg without outline points to its partner's angles (0: off)
+    turn_with_body: bool = True         # bones and tilt turn about the body's axes (the plane's turned by its heading)
     swap_test: bool = True              # refit overlapping leg pairs from the swapped hypothesis
     swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
     swap_margin: float = 0.05           # the swap wins only if it costs this share less
@@ -98,6 +99,7 @@ class SilhouetteState:
 
     basis: np.ndarray
     velocity: np.ndarray      # (N,) last frame's increment in the freedoms' layout
+    side_on: np.ndarray = None  # (3, 3) the root's world rotation when the body stood side-on in the plane
 
 
 @dataclass
@@ -111,10 +113,11 @@ class SilhouetteResult:
     flagged: bool = False          # confidence below settings.min_confidence
     swapped: tuple = ()            # leg pairs whose swapped hypothesis won
     velocity: np.ndarray = None
+    side_on: np.ndarray = None
 
     @property
     def state(self):
-        return SilhouetteState(self.basis, self.velocity)
+        return SilhouetteState(self.basis, self.velocity, self.side_on)
 
 
 def freedoms_of(model, settings):
@@ -203,7 +206,7 @@ class _Linearization:
         points = moved * outline.coefficients[:, :, None]
         position = points.sum(axis=1)
         self.xy, _ = project(fit.P, position)
-        self.jacobian = outline.skinned.jacobian(world, fit.axes, points, fit.P, position)
+        self.jacobian = outline.skinned.jacobian(world, fit.axes_at(world), points, fit.P, position)
         self._residuals(fit)
 
     def _residuals(self, fit):
@@ -243,7 +246,7 @@ class _Linearization:
         heads = self.world[bones, :3, 3]
         ends = heads + tails[:, None] * self.world[bones, :3, 1] * fit.model.skeleton.lengths[bones, None]
         xy, _ = project(fit.P, ends)
-        jacobian = point_jacobian(fit.model, self.world, fit.freedoms, fit.axes, ends[:, None],
+        jacobian = point_jacobian(fit.model, self.world, fit.freedoms, fit.axes_at(self.world), ends[:, None],
                                   bones[:, None], np.ones((len(bones), 1)), fit.P)
         return (xy - targets).ravel(), jacobian.reshape(-1, fit.freedoms.size)
 
@@ -269,7 +272,9 @@ class _Linearization:
 
 
 class _FrameFit:
-    def __init__(self, model, mask, P, subject_frame, settings, pins=None):
+    def __init__(self, model, mask, P, subject_frame, settings, pins=None, side_on=None):
+        """side_on: the root's world rotation (3, 3) when the body stood side-on in the Subject
+        Plane (None: the bones turn about the plane's own axes)."""
         self.model, self.settings = model, settings
         P = _matrix(P)
         if P.shape != (3, 4):
@@ -277,7 +282,8 @@ class _FrameFit:
         self.field = subject_field(mask, settings.scale, settings.outline_step)
         self.P = np.diag([settings.scale, settings.scale, 1.0]) @ P
         frame = _matrix(subject_frame)
-        self.axes = frame[:3, :3] / np.linalg.norm(frame[:3, :3], axis=0)
+        self.plane_axes = frame[:3, :3] / np.linalg.norm(frame[:3, :3], axis=0)
+        self.side_on = side_on
         self.origin = frame[:3, 3]
         self.freedoms = freedoms_of(model, settings)
         tracked = np.ones(len(COMPONENT_NAMES), bool)
@@ -285,6 +291,12 @@ class _FrameFit:
         self.tracked_component = tracked
         self.counts = {"evaluations": 0, "accepted": 0, "swap_tests": 0}
         self.pins = _pin_arrays(pins, settings.scale)
+
+    def axes_at(self, world):
+        """The freedoms' axes at a pose: the body's follow the root's heading since side-on."""
+        if self.side_on is None:
+            return FreedomAxes(self.plane_axes, self.plane_axes)
+        return FreedomAxes.heading(self.plane_axes, root_rotation(self.model, world) @ self.side_on.T)
 
     def world_of(self, basis):
         return forward_kinematics(self.model.skeleton, basis, root=self.model.armature_matrix)
@@ -322,7 +334,7 @@ class _FrameFit:
         inverse_var = 1.0 / sigma ** 2
         if f.translate and f.depth:
             # two quadratics on the depth step t: (t / sigma)^2 + ((offset + t) / anchor)^2
-            offset = float((root - self.origin) @ self.axes[:, 2])
+            offset = float((root - self.origin) @ self.plane_axes[:, 2])
             anchor = 1.0 / (settings.plane_depth * distance) ** 2
             centre[row] = -offset * anchor / (inverse_var[row] + anchor)
             inverse_var[row] += anchor
@@ -342,7 +354,7 @@ class _FrameFit:
             hidden = [leg for leg, partner in (pair, pair[::-1]) if used[leg] < 3 <= used[partner]]
             if not hidden:
                 continue
-            delta = swapped_increment(self.model, world, self.freedoms, self.axes, pair)
+            delta = swapped_increment(self.model, world, self.freedoms, self.axes_at(world), pair)
             for leg in hidden:
                 chosen = np.zeros(self.freedoms.size, bool)
                 chosen[:len(rows)] = (self.model.components[rows] == leg) & (self.freedoms.axes == 2)
@@ -359,7 +371,7 @@ class _FrameFit:
         translation along subject x (column 0) and y (column 1), by a millimetre's difference."""
         root = world[self.model.root_frames[0], :3, 3]
         here, _ = project(self.P, root[None])
-        columns = [project(self.P, (root + 1e-3 * self.axes[:, k])[None])[0][0] - here[0] for k in (0, 1)]
+        columns = [project(self.P, (root + 1e-3 * self.plane_axes[:, k])[None])[0][0] - here[0] for k in (0, 1)]
         return root, np.column_stack(columns) / 1e-3
 
     def shift_increment(self, world, shift):
@@ -380,7 +392,7 @@ class _FrameFit:
         if len(rows):
             # every bone's step and its halvings tested at once; each takes the largest that holds
             steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
-            turned = turned_bases(basis, world, self.freedoms, rows, steps, self.axes)
+            turned = turned_bases(basis, world, self.freedoms, rows, steps, self.axes_at(world))
             bones = self.freedoms.bones[rows]
             tested = np.broadcast_to(bones, steps.shape).ravel()
             holds = ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
@@ -388,7 +400,7 @@ class _FrameFit:
             kept = holds[level, column]
             delta[rows] = np.where(kept, steps[level, column], 0.0)
             rotated[bones[kept]] = turned[level[kept], column[kept]]
-        trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes, rotated)
+        trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes_at(world), rotated)
         return trial_basis, trial_world, delta
 
     def solve(self, basis, world, iterations, final_outline=True):
@@ -485,6 +497,12 @@ def _pin_arrays(pins, scale):
     return bones, tails, targets
 
 
+def root_rotation(model, world):
+    """(3, 3) the root's world rotation without its scale."""
+    frame = world[model.root_frames[0], :3, :3]
+    return frame / np.linalg.norm(frame, axis=0)
+
+
 def _in_plane_angles(world, lengths, axes):
     direction = world[:, :3, 1] * lengths[:, None]
     local = direction @ axes
@@ -505,7 +523,7 @@ def _below_top(model, freedoms, pair, skip):
 def swapped_increment(model, world, freedoms, axes, pair, skip=0):
     """The increment exchanging the in-plane joint angles of a leg pair's mirrored bones (those
     `skip` levels or more below the leg's top: 0 swaps the whole legs)."""
-    angles = _in_plane_angles(world, model.skeleton.lengths, axes)
+    angles = _in_plane_angles(world, model.skeleton.lengths, FreedomAxes.of(axes).body)
     parents = model.parents
     joint = angles - np.where(parents >= 0, angles[np.maximum(parents, 0)], 0.0)
     mirror = model.skeleton.mirror
@@ -567,7 +585,8 @@ def start_tracking(model, basis, mask, P, subject_frame, settings=SilhouetteTrac
     and kept for the same signature as the paper's tracker (which measures a baseline there)."""
     settings = _own(settings)
     fit = _FrameFit(model, mask, P, subject_frame, settings)
-    return SilhouetteState(np.array(basis, np.float64), np.zeros(fit.freedoms.size))
+    basis = np.array(basis, np.float64)
+    return SilhouetteState(basis, np.zeros(fit.freedoms.size), root_rotation(model, fit.world_of(basis)))
 
 
 def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrackerSettings(), boxes=None,
@@ -580,8 +599,11 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     pins: core.fit.Pin records, bone ends the artist placed at pixels on this frame (soft).
     """
     settings = _own(settings)
-    fit = _FrameFit(model, mask, P, subject_frame, settings, pins)
     basis = np.array(previous.basis, np.float64)
+    side_on = getattr(previous, "side_on", None)
+    if side_on is None:         # a state from elsewhere (the paper's tracker): side-on as it stands
+        side_on = root_rotation(model, forward_kinematics(model.skeleton, basis, root=model.armature_matrix))
+    fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on if settings.turn_with_body else None)
     world = fit.world_of(basis)
     velocity = getattr(previous, "velocity", None)
     if velocity is None or len(velocity) != fit.freedoms.size:
@@ -593,7 +615,7 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
         if shift is not None:
             fit.counts["registered"] = 1
             jump = fit.shift_increment(start_world, shift)
-            start_basis, start_world = apply_increment(model, start_basis, start_world, fit.freedoms, jump, fit.axes)
+            start_basis, start_world = apply_increment(model, start_basis, start_world, fit.freedoms, jump, fit.axes_at(start_world))
             prediction = prediction + jump
     best, total = fit.solve(start_basis, start_world, settings.iterations)
     motion = prediction + total
@@ -605,7 +627,7 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
             fit.counts["swap_tests"] += 1
             reference, reference_motion = best, motion
             for skip in (0, 1) if settings.swap_lower else (0,):
-                delta = swapped_increment(model, reference.world, fit.freedoms, fit.axes, pair, skip)
+                delta = swapped_increment(model, reference.world, fit.freedoms, fit.axes_at(reference.world), pair, skip)
                 if not delta.any():
                     continue
                 b, w, delta = fit.step_with_limits(reference.basis, reference.world, delta,
@@ -623,4 +645,4 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     confidence = _confidence(iou, best.mean_residual(), ambiguity, settings)
     counts = dict(fit.counts)
     return SilhouetteResult(best.basis.copy(), errors, iou, valid, counts, confidence,
-                            confidence < settings.min_confidence, tuple(swapped), motion)
+                            confidence < settings.min_confidence, tuple(swapped), motion, side_on)

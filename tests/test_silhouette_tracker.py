@@ -55,9 +55,9 @@ def test_swapped_leg_start(gallop):
     world = fit.world_of(bases[0])
     basis = bases[0]
     for pair in silhouette_tracker.LEG_PAIRS:
-        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.axes, pair)
+        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
         assert np.abs(delta).max() > np.radians(5)        # the start really differs
-        basis, world = silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.axes)
+        basis, world = silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.plane_axes)
     _, paper = track(paper_tracker, model, basis, masks[:4], projections[:4])
     _, ours = track(silhouette_tracker, model, basis, masks[:4], projections[:4])
     print("swapped start: paper IoU", np.round(paper, 3), "silhouette IoU", np.round(ours, 3))
@@ -143,12 +143,12 @@ def test_jacobian_matches_finite_differences(gallop):
         return (np.einsum("nmij,nj->nmi", skin[..., :3, :3], model.rest_vertices[vertices]) + skin[..., :3, 3]) \
             * coefficients[..., None]
 
-    jacobian = point_jacobian(model, world, fit.freedoms, fit.axes, skinned(world), joints, coefficients, fit.P)
+    jacobian = point_jacobian(model, world, fit.freedoms, fit.plane_axes, skinned(world), joints, coefficients, fit.P)
     here = project(fit.P, skinned(world).sum(axis=1))[0]
     for column in range(fit.freedoms.size):
         delta = np.zeros(fit.freedoms.size)
         delta[column] = 1e-6
-        _, moved = apply_increment(model, bases[1], world, fit.freedoms, delta, fit.axes)
+        _, moved = apply_increment(model, bases[1], world, fit.freedoms, delta, fit.plane_axes)
         numeric = (project(fit.P, skinned(moved).sum(axis=1))[0] - here) / 1e-6
         assert np.abs(numeric - jacobian[:, :, column]).max() <= 1e-3 * max(1.0, np.abs(numeric).max())
 
@@ -174,8 +174,8 @@ def test_joint_pins_pull_bone_ends_onto_their_markers(gallop):
                                        silhouette_tracker.SilhouetteTrackerSettings())
     basis, world = bases[0], fit.world_of(bases[0])
     for pair in silhouette_tracker.LEG_PAIRS:
-        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.axes, pair)
-        basis, world = silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.axes)
+        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
+        basis, world = silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.plane_axes)
     paws = [int(max(np.flatnonzero(model.components == c), key=lambda b: model.depth[b])) for c in (2, 3, 4, 5)]
 
     def truth(frame):
@@ -212,7 +212,7 @@ def test_a_leg_folded_into_the_body_is_brought_back_by_its_partner(gallop):
     top = rows[np.argmin(model.depth[fit.freedoms.bones[rows]])]
     delta = np.zeros(fit.freedoms.size)
     delta[top] = np.radians(-120)
-    basis, world = silhouette_tracker.apply_increment(model, bases[0], world, fit.freedoms, delta, fit.axes)
+    basis, world = silhouette_tracker.apply_increment(model, bases[0], world, fit.freedoms, delta, fit.plane_axes)
     folded = fit.linearize(basis, world)
     assert np.count_nonzero(folded.use_m & (folded.component == LEFT_FORELEG)) < 3     # really hidden
     paw = int(max(np.flatnonzero(model.components == LEFT_FORELEG), key=lambda b: model.depth[b]))
@@ -291,3 +291,41 @@ def test_one_facing_covers_a_closed_meshs_silhouette(gallop):
         drawn = covering_triangles(triangles, True)
         assert len(drawn) <= len(triangles) // 2 + 1
         assert np.array_equal(rasterize(drawn, (HEIGHT, WIDTH)), rasterize(triangles, (HEIGHT, WIDTH)))
+
+
+def test_legs_swing_in_the_body_plane_of_an_animal_turning_towards_the_camera(gallop):
+    """The Husky gallops while turning 15 degrees a frame towards the camera: its legs swing in
+    its own sagittal plane, which turns with it. Turning the bones about the body's axes keeps
+    the tracked legs' angle to that plane where the truth has it; turning them about the
+    Subject Plane's normal swings them sideways out of it."""
+    model, bases, projections, _ = gallop
+    yaw = silhouette_tracker.Freedoms(np.zeros(0, np.int64), np.zeros(0, np.int64), False, True)
+    turned = np.array([silhouette_tracker.apply_increment(
+        model, basis, forward_kinematics(model.skeleton, basis, root=model.armature_matrix), yaw,
+        np.array([np.radians(15.0 * k)]), SUBJECT[:3, :3])[0] for k, basis in enumerate(bases)])
+    P = projections[0]
+    masks = model_masks(model, turned, [P] * len(turned), (HEIGHT, WIDTH))
+    legs = np.isin(model.components, [2, 3, 4, 5])
+    side_on = silhouette_tracker.root_rotation(model, forward_kinematics(model.skeleton, turned[0], root=model.armature_matrix))
+
+    def out_of_body_plane_deg(basis, truth_world):
+        lateral = silhouette_tracker.FreedomAxes.heading(
+            SUBJECT[:3, :3], silhouette_tracker.root_rotation(model, truth_world) @ side_on.T).body[:, 2]
+        world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
+        direction = world[legs, :3, 1] / np.linalg.norm(world[legs, :3, 1], axis=1)[:, None]
+        return float(np.degrees(np.arcsin(np.abs(direction @ lateral))).mean())
+
+    deviation = {}
+    for body in (False, True):
+        settings = silhouette_tracker.SilhouetteTrackerSettings(turn_with_body=body)
+        results, _ = track(silhouette_tracker, model, turned[0], masks, [P] * len(masks), settings)
+        deviation[body] = []
+        for result, truth in zip(results, turned[1:]):
+            truth_world = forward_kinematics(model.skeleton, truth, root=model.armature_matrix)
+            deviation[body].append(abs(out_of_body_plane_deg(result.basis, truth_world)
+                                       - out_of_body_plane_deg(truth, truth_world)))
+    print("legs' angle to the body plane, off the truth's (deg): plane axes", np.round(deviation[False], 1),
+          "body axes", np.round(deviation[True], 1))
+    # measured: plane axes 0.9 4.7 3.3 7.2 1.1, body axes 1.1 0.4 0.2 0.6 0.7 (its first frame lags the turn)
+    assert max(deviation[True]) < 2.0
+    assert max(deviation[False]) > 2 * max(deviation[True]) + 2.0
