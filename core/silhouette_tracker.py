@@ -78,6 +78,7 @@ class SilhouetteTrackerSettings:
     register_px: float = 40.0           # search radius of the whole-body shift before the fit (0: off)
     register_gain: float = 0.02         # IoU the shift must gain to be taken
     hidden_leg_deg: float = 15.0        # sigma holding a leg without outline points to its partner's angles (0: off)
+    turn_test_iou: float = 0.75         # below this IoU the body turned half round is tested (0: off)
     turn_with_body: bool = True         # bones and tilt turn about the body's axes (the plane's turned by its heading)
     swap_test: bool = True              # refit overlapping leg pairs from the swapped hypothesis
     swap_overlap_px: float = 4.0        # legs closer than this in the image overlap
@@ -567,6 +568,34 @@ def _swap_velocity(model, freedoms, velocity, pair, skip=0):
     return velocity
 
 
+def _silhouette_centre(mask, box):
+    ys, xs = np.nonzero(mask)
+    return np.array([xs.mean() + box[0], ys.mean() + box[1]]) if len(xs) else None
+
+
+def _turned_round(fit, best, motion):
+    """(best, motion) after testing the body turned half round about the vertical, moved back
+    over its silhouette's centre and refitted: kept when it fits `swap_margin` better. Through
+    an end-on view (an animal facing the camera) the silhouette cannot tell which way it goes
+    on turning, and a model that turned back faces away from the animal, its head on the rump,
+    where no local step reaches."""
+    model, settings = fit.model, fit.settings
+    half = np.zeros(fit.freedoms.size)
+    half[-1] = np.pi                                  # yaw is the last freedom
+    basis, world = apply_increment(model, best.basis, best.world, fit.freedoms, half, fit.axes_at(best.world))
+    before, after = _silhouette_centre(*fit.model_mask(best.world)), _silhouette_centre(*fit.model_mask(world))
+    if before is None or after is None:
+        return best, motion
+    back = fit.shift_increment(world, before - after)
+    basis, world = apply_increment(model, basis, world, fit.freedoms, back, fit.axes_at(world))
+    fit.counts["turn_tests"] = fit.counts.get("turn_tests", 0) + 1
+    other, total = fit.solve(basis, world, settings.iterations)
+    if other.cost < best.cost * (1 - settings.swap_margin):
+        fit.counts["turned_round"] = 1
+        return other, total
+    return best, motion
+
+
 def _confidence(iou, residual, ambiguity, settings):
     """1 for a tight fit; falls with IoU below 0.9, a mean residual above the Huber scale and a
     swap test whose two hypotheses fitted almost equally well (ambiguity 1)."""
@@ -640,6 +669,8 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
                     motion = _swap_velocity(model, fit.freedoms, reference_motion, pair, skip) + other_total
                     swapped = [p for p in swapped if p != pair] + [pair]
                 ambiguity = max(ambiguity, closeness)
+    if fit.freedoms.yaw and fit.freedoms.translate and best.iou(fit) < settings.turn_test_iou:
+        best, motion = _turned_round(fit, best, motion)
     errors, valid = best.component_errors()
     iou = best.iou(fit)
     confidence = _confidence(iou, best.mean_residual(), ambiguity, settings)

@@ -329,3 +329,25 @@ def test_legs_swing_in_the_body_plane_of_an_animal_turning_towards_the_camera(ga
     # measured: plane axes 0.9 4.7 3.3 7.2 1.1, body axes 1.1 0.4 0.2 0.6 0.7 (its first frame lags the turn)
     assert max(deviation[True]) < 2.0
     assert max(deviation[False]) > 2 * max(deviation[True]) + 2.0
+
+
+def test_a_model_facing_away_from_the_animal_is_turned_round(gallop):
+    """The Husky turned round between two frames (as an animal does through an end-on view,
+    where the silhouette cannot tell which way it turns on): the half-turn hypothesis finds it
+    facing its new way; without it the model stays facing the old way, head on the rump."""
+    model, bases, projections, _ = gallop
+    yaw = silhouette_tracker.Freedoms(np.zeros(0, np.int64), np.zeros(0, np.int64), False, True)
+    turned = np.array([silhouette_tracker.apply_increment(
+        model, basis, forward_kinematics(model.skeleton, basis, root=model.armature_matrix), yaw,
+        np.array([np.pi if k else 0.0]), SUBJECT[:3, :3])[0] for k, basis in enumerate(bases[:3])])
+    P = projections[0]
+    masks = model_masks(model, turned, [P] * len(turned), (HEIGHT, WIDTH))
+    ious, turns = {}, {}
+    for threshold in (0.0, 0.75):
+        settings = silhouette_tracker.SilhouetteTrackerSettings(turn_test_iou=threshold)
+        results, ious[threshold] = track(silhouette_tracker, model, turned[0], masks, [P] * len(masks), settings)
+        turns[threshold] = [r.counts.get("turned_round", 0) for r in results]
+    print("turned round: IoU without the test", np.round(ious[0.0], 3), "with", np.round(ious[0.75], 3), turns[0.75])
+    # measured: without 0.50 0.59, with 0.86 0.83 (turned on the first frame)
+    assert turns[0.75][0] == 1 and not any(turns[0.0])
+    assert ious[0.75].min() > 0.8 and ious[0.0].max() < ious[0.75].min() - 0.1
