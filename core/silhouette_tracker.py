@@ -17,8 +17,10 @@ Hard constraints: locked bones are no freedoms at all; a step that breaks a join
 halved for the offending bones until it holds (or dropped, and the bone held for the rest of
 the solve). Legs of a left/right pair that overlap in the image are re-fitted from the swapped
 hypothesis (their joint angles exchanged) and the better fit is kept; how close the two came
-lowers the frame's confidence. A leg without outline points (hidden) while its partner has
-some is held towards the partner's joint angles. The whole body also turns in the plane about
+lowers the frame's confidence. A subject region the model leaves uncovered (a leg stepping out
+while the model's leg stayed with its partner) is offered to the nearest pair's legs: each is
+turned into it and refitted, kept when it fits better. A leg without outline points (hidden)
+while its partner has some is held towards the partner's joint angles. The whole body also turns in the plane about
 the root (tilt, about subject z: sitting up, rearing) when the rig's root bone carries no skin
 and so is no freedom of its own. Out of the plane: root yaw (about subject y, on by default),
 root depth (along subject z, held near the Subject Plane; on) and leg abduction (about
@@ -83,6 +85,8 @@ class SilhouetteTrackerSettings:
     swap_margin: float = 0.05           # the swap wins only if it costs this share less
     swap_iterations: int = 2
     swap_lower: bool = True             # also swap only the bones below each leg's top (the legs crossed below it)
+    reach_share: float = 0.01           # an uncovered subject region of this share of the mask re-seeds a leg into it (0: off)
+    reach_erode_px: int = 1             # slivers this thin along the outline are not regions
     min_confidence: float = 0.5         # frames below are flagged
 
     def __post_init__(self):
@@ -549,6 +553,93 @@ def _swap_velocity(model, freedoms, velocity, pair, skip=0):
     return velocity
 
 
+def uncovered_regions(fit, linearization):
+    """Centroids (k, 2) working px, largest first, of the subject regions the model's silhouette
+    leaves uncovered, thinned by `reach_erode_px` (a fit's slivers along the outline are no
+    region) and at least `reach_share` of the subject's area."""
+    settings = fit.settings
+    covered = np.zeros(fit.field.mask.shape, bool)
+    x0, y0, x1, y1 = linearization.box
+    covered[y0:y1, x0:x1] = linearization.model_mask
+    uncovered = (fit.field.mask & ~covered).astype(np.uint8)
+    if settings.reach_erode_px > 0:
+        uncovered = cv2.erode(uncovered, np.ones((3, 3), np.uint8), iterations=settings.reach_erode_px)
+    count, _, stats, centroids = cv2.connectedComponentsWithStats(uncovered, connectivity=8)
+    area = stats[1:, cv2.CC_STAT_AREA].astype(np.float64)
+    big = np.flatnonzero(area >= settings.reach_share * fit.field.area)
+    return centroids[1:][big[np.argsort(-area[big])]]
+
+
+def _plane_point(fit, pixel, through):
+    """The point on the plane through `through` parallel to the Subject Plane seen at `pixel`
+    (None for a view along the plane)."""
+    camera = -np.linalg.solve(fit.P[:, :3], fit.P[:, 3])
+    ray = np.linalg.solve(fit.P[:, :3], np.array([pixel[0], pixel[1], 1.0]))
+    normal = fit.axes[:, 2]
+    facing = float(normal @ ray)
+    if abs(facing) < 1e-12:
+        return None
+    return camera + ray * float(normal @ (through - camera)) / facing
+
+
+def reach_increment(fit, world, leg, pixel):
+    """The increment turning leg `leg` about its top free bone's head (subject z) so that the
+    leg's mean bone point points at the subject-plane point seen at `pixel`."""
+    model, freedoms = fit.model, fit.freedoms
+    rows = np.flatnonzero((model.components[freedoms.bones] == leg) & (freedoms.axes == 2))
+    delta = np.zeros(freedoms.size)
+    if not len(rows):
+        return delta
+    top = rows[np.argmin(model.depth[freedoms.bones[rows]])]
+    bones = np.flatnonzero(model.components == leg)
+    hip = world[freedoms.bones[top], :3, 3]
+    heads = world[bones, :3, 3]
+    tails = heads + world[bones, :3, 1] * model.skeleton.lengths[bones, None]
+    target = _plane_point(fit, pixel, hip)
+    if target is None:
+        return delta
+    along = np.concatenate([heads, tails]).mean(axis=0) - hip
+    towards = target - hip
+    a = np.arctan2(along @ fit.axes[:, 1], along @ fit.axes[:, 0])
+    b = np.arctan2(towards @ fit.axes[:, 1], towards @ fit.axes[:, 0])
+    delta[top] = (b - a + np.pi) % (2 * np.pi) - np.pi
+    return delta
+
+
+def _reach_uncovered(fit, best, motion):
+    """The largest subject region the model leaves uncovered (a leg stepping out while the
+    model's leg stayed with its partner, or folded into the body): each leg of the pair whose top
+    is nearest the region is turned to point into it and refitted; kept when its data cost is
+    `swap_margin` lower. The turn itself is not carried on as motion (as a swap's exchange is not)."""
+    settings, model = fit.settings, fit.model
+    regions = uncovered_regions(fit, best) if best.model_mask is not None else ()
+    if not len(regions):
+        return best, motion
+    pixel = regions[0]
+    fit.counts["reach_tests"] = fit.counts.get("reach_tests", 0) + 1
+    distance = {}
+    for leg in (LEFT_FORELEG, RIGHT_FORELEG, LEFT_HIND_LEG, RIGHT_HIND_LEG):
+        bones = np.flatnonzero(model.components == leg)
+        if len(bones):
+            top = best.world[bones[np.argmin(model.depth[bones])], :3, 3]
+            distance[leg] = float(np.linalg.norm(project(fit.P, top[None])[0][0] - pixel))
+    if not distance:
+        return best, motion
+    pair = min(LEG_PAIRS, key=lambda p: min(distance.get(leg, np.inf) for leg in p))
+    reference, reference_motion = best, motion
+    for leg in pair:
+        delta = reach_increment(fit, reference.world, leg, pixel)
+        if not delta.any():
+            continue
+        b, w, delta = fit.step_with_limits(reference.basis, reference.world, delta, LimitTest(model, reference.basis))
+        other, other_total = fit.solve(b, w, settings.swap_iterations, final_outline=False)
+        if other.cost < best.cost * (1 - settings.swap_margin):
+            best = other if other.model_mask is not None else fit.linearize(other.basis, other.world)
+            motion = reference_motion + other_total
+            fit.counts["reached"] = fit.counts.get("reached", 0) + 1
+    return best, motion
+
+
 def _confidence(iou, residual, ambiguity, settings):
     """1 for a tight fit; falls with IoU below 0.9, a mean residual above the Huber scale and a
     swap test whose two hypotheses fitted almost equally well (ambiguity 1)."""
@@ -618,6 +709,8 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
                     motion = _swap_velocity(model, fit.freedoms, reference_motion, pair, skip) + other_total
                     swapped = [p for p in swapped if p != pair] + [pair]
                 ambiguity = max(ambiguity, closeness)
+    if settings.reach_share > 0:
+        best, motion = _reach_uncovered(fit, best, motion)
     errors, valid = best.component_errors()
     iou = best.iou(fit)
     confidence = _confidence(iou, best.mean_residual(), ambiguity, settings)

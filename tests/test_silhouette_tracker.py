@@ -219,7 +219,8 @@ def test_a_leg_folded_into_the_body_is_brought_back_by_its_partner(gallop):
     truth = joints_of(model, fit.world_of(bases[1]), projections[1])[1][paw]
     errors = {}
     for sigma in (0.0, 10.0):
-        settings = silhouette_tracker.SilhouetteTrackerSettings(hidden_leg_deg=sigma)
+        # the reach test (re-seeding a leg into uncovered subject) left off: this is the prior's case
+        settings = silhouette_tracker.SilhouetteTrackerSettings(hidden_leg_deg=sigma, reach_share=0.0)
         result = silhouette_tracker.track_frame(model, silhouette_tracker.SilhouetteState(basis, None), masks[1],
                                                 projections[1], SUBJECT, settings)
         errors[sigma] = float(np.linalg.norm(joints_of(model, fit.world_of(result.basis), projections[1])[1][paw]
@@ -227,6 +228,39 @@ def test_a_leg_folded_into_the_body_is_brought_back_by_its_partner(gallop):
     print("folded foreleg's paw error (px): without the prior", round(errors[0.0], 1), "with", round(errors[10.0], 1))
     # measured: 90.1 without, 14.7 with
     assert errors[10.0] < 25.0 and errors[0.0] > 3 * errors[10.0]
+
+
+def test_a_leg_left_behind_is_reseeded_into_the_uncovered_subject(gallop):
+    """A foreleg turned back by 60 degrees at its shoulder while the subject's leg is where the
+    clip has it: the silhouette's leg is left uncovered and the contour terms alone pull the
+    model's leg only part of the way (their nearest model points lie on the partner and the
+    chest). The reach test turns the leg into the uncovered region and refits it."""
+    from contour_mocap.core.components import LEFT_FORELEG
+    from contour_mocap.core.fit import joints_of
+
+    model, bases, projections, masks = gallop
+    paw = int(max(np.flatnonzero(model.components == LEFT_FORELEG), key=lambda b: model.depth[b]))
+    errors = {}
+    for frame in (1, 3):
+        fit = silhouette_tracker._FrameFit(model, masks[frame], projections[frame], SUBJECT,
+                                           silhouette_tracker.SilhouetteTrackerSettings())
+        world = fit.world_of(bases[frame - 1])
+        rows = np.flatnonzero((model.components[fit.freedoms.bones] == LEFT_FORELEG) & (fit.freedoms.axes == 2))
+        delta = np.zeros(fit.freedoms.size)
+        delta[rows[np.argmin(model.depth[fit.freedoms.bones[rows]])]] = np.radians(-60)
+        basis, _ = silhouette_tracker.apply_increment(model, bases[frame - 1], world, fit.freedoms, delta, fit.axes)
+        truth = joints_of(model, fit.world_of(bases[frame]), projections[frame])[1][paw]
+        for share in (0.0, 0.01):
+            settings = silhouette_tracker.SilhouetteTrackerSettings(reach_share=share)
+            result = silhouette_tracker.track_frame(model, silhouette_tracker.SilhouetteState(basis, None),
+                                                    masks[frame], projections[frame], SUBJECT, settings)
+            assert (result.counts.get("reached", 0) >= 1) == (share > 0)
+            errors[frame, share] = float(np.linalg.norm(
+                joints_of(model, fit.world_of(result.basis), projections[frame])[1][paw] - truth))
+    print("turned-back foreleg's paw error (px) per (frame, reach_share):", {k: round(v, 1) for k, v in errors.items()})
+    # measured: frame 1 13.7 without, 3.2 with; frame 3 47.0 without, 1.5 with
+    for frame in (1, 3):
+        assert errors[frame, 0.01] < 6.0 and errors[frame, 0.0] > 2 * errors[frame, 0.01]
 
 
 def _moved_clip(model, basis, P, steps):
