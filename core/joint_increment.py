@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .pose_state import axis_angle_matrix
-from .rotations import matrix_to_euler
+from .rotations import euler_to_matrix, matrix_to_euler
 from .skeleton import forward_kinematics
 
 
@@ -216,6 +216,27 @@ class LimitTest:
         for order in set(self.orders[self.checked]):
             rows = np.flatnonzero(self.checked & (self.orders == order))
             self.start[rows] = matrix_to_euler(_unit(start_basis[rows, :3, :3]), order)
+
+    def held(self, bases, bones):
+        """`bases` (..., len(bones), 4, 4) with each bone's locked Euler angles put back to the
+        start's, the free ones as turned (a bone's scale columns kept). The fit turns bones about
+        subject axes, and a hinge (an ASF knee or elbow: rz alone) lies only nearly along one (the
+        body yawed, the Subject Plane a little off the rig's): unheld, every such turn moved a
+        locked axis and was refused, so the hinges never bent."""
+        bones = np.asarray(bones, np.int64)
+        hinged = self.checked[bones] & ~self.free[bones].all(axis=1)
+        if not hinged.any():
+            return bases
+        bases = np.array(bases, np.float64)
+        for order in set(self.orders[bones[hinged]]):
+            columns = np.flatnonzero(hinged & (self.orders[bones] == order))
+            chosen = bones[columns]
+            part = bases[..., columns, :3, :3]
+            scale = np.linalg.norm(part, axis=-2, keepdims=True)
+            angles = matrix_to_euler(part / scale, order)
+            angles = np.where(self.free[chosen], angles, self.start[chosen])
+            bases[..., columns, :3, :3] = euler_to_matrix(angles, order) * scale
+        return bases
 
     def violations(self, bases, bones):
         """(len(bones),) True where a bone's basis (`bases` (len(bones), 4, 4)) breaks a limit."""

@@ -380,8 +380,8 @@ class _FrameFit:
         if len(rows):
             # every bone's step and its halvings tested at once; each takes the largest that holds
             steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
-            turned = turned_bases(basis, world, self.freedoms, rows, steps, self.axes)
             bones = self.freedoms.bones[rows]
+            turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, self.axes), bones)
             tested = np.broadcast_to(bones, steps.shape).ravel()
             holds = ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
             level, column = holds.argmax(axis=0), np.arange(len(rows))

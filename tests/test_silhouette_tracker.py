@@ -291,3 +291,33 @@ def test_one_facing_covers_a_closed_meshs_silhouette(gallop):
         drawn = covering_triangles(triangles, True)
         assert len(drawn) <= len(triangles) // 2 + 1
         assert np.array_equal(rasterize(drawn, (HEIGHT, WIDTH)), rasterize(triangles, (HEIGHT, WIDTH)))
+
+
+def test_a_hinge_bends_when_the_plane_is_a_little_off_the_rigs(blender):
+    """The default dog's knees and elbows turn about their ASF rz alone. The fit turns bones about
+    the Subject Plane's normal, which lies only nearly along a hinge (the body yawed, the plane a
+    little off): such a turn also moves the hinge's locked axes, and was refused, so the demo's
+    knees never bent (the sit's hind legs stayed upright). Held to its free axis it is taken."""
+    from contour_mocap.bench.long_footage import default_dog_model
+    from contour_mocap.core.joint_increment import Freedoms, LimitTest, turned_bases
+    from contour_mocap.core.pose_state import axis_angle_matrix
+    from contour_mocap.core.rotations import matrix_to_euler
+
+    model = default_dog_model()
+    skeleton = model.skeleton
+    knee, hip = skeleton.index("ltibia"), skeleton.index("lfemur")
+    basis = np.tile(np.eye(4), (len(skeleton.names), 1, 1))
+    world = forward_kinematics(skeleton, basis, root=model.armature_matrix)
+    rig = model.armature_matrix[:3, :3] / np.linalg.norm(model.armature_matrix[:3, :3], axis=0)
+    axes = axis_angle_matrix(rig[:, 1], np.radians(10.0))[:3, :3] @ rig     # the plane 10 degrees off
+    freedoms = Freedoms(np.array([knee, hip]), np.array([2, 2]), translate=False)
+    turned = turned_bases(basis, world, freedoms, np.arange(2), np.array([[-0.6, 0.3]]), axes)[0]
+    limits = LimitTest(model, basis)
+    assert list(limits.violations(turned, [knee, hip])) == [True, False]
+    held = limits.held(turned, [knee, hip])
+    assert not limits.violations(held, [knee, hip]).any()
+    assert np.array_equal(held[1], turned[1])                 # a bone free about every axis is as turned
+    angles = matrix_to_euler(held[0, :3, :3], skeleton.euler_orders[knee])
+    free = skeleton.free_axes[knee]
+    assert free.sum() == 1 and np.all(angles[~free] == 0.0)
+    assert abs(angles[free][0] + 0.6 * np.cos(np.radians(10.0))) < 0.02
