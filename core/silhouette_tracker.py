@@ -63,7 +63,7 @@ class SilhouetteTrackerSettings:
     refresh_every: int = 4              # steps between re-extractions of the model outline
     prior_deg: float = 20.0             # sigma of a bone's rotation away from the prediction
     prior_px: float = 6.0               # sigma of the root's motion away from the prediction
-    velocity_share: float = 0.4         # share of the last frame's motion predicted again
+    velocity_share: float = 0.7         # share of the last frame's motion predicted again
     damping: float = 1e-2               # initial Levenberg-Marquardt lambda
     max_step_deg: float = 25.0          # largest rotation of one bone in one step
     track_tail: bool = True             # the paper leaves the tail out; here it is tracked
