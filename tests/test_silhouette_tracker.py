@@ -42,7 +42,7 @@ def test_gallop_paper_tracker_drifts_silhouette_tracker_holds(gallop):
     _, paper = track(paper_tracker, model, bases[0], masks, projections)
     results, ours = track(silhouette_tracker, model, bases[0], masks, projections)
     print("paper IoU", np.round(paper, 3), "silhouette IoU", np.round(ours, 3))
-    # measured: paper 0.86 0.66 0.55 0.52 0.50; silhouette 0.92 0.85 0.80 0.86 0.89
+    # measured: paper 0.86 0.66 0.55 0.52 0.50; silhouette 0.91 0.83 0.81 0.85 0.85
     assert paper[-1] < 0.6
     assert ours.min() > 0.72 and ours.mean() > paper.mean() + 0.12
     assert all(0.0 <= r.confidence <= 1.0 for r in results)
@@ -61,7 +61,7 @@ def test_swapped_leg_start(gallop):
     _, paper = track(paper_tracker, model, basis, masks[:4], projections[:4])
     _, ours = track(silhouette_tracker, model, basis, masks[:4], projections[:4])
     print("swapped start: paper IoU", np.round(paper, 3), "silhouette IoU", np.round(ours, 3))
-    # measured: paper 0.82 0.70 0.59; silhouette 0.90 0.85 0.77
+    # measured: paper 0.82 0.70 0.59; silhouette 0.91 0.83 0.73
     assert ours.min() > 0.7
     assert ours.mean() > paper.mean() + 0.05
 
