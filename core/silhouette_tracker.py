@@ -65,7 +65,7 @@ class SilhouetteTrackerSettings:
     refresh_every: int = 4              # steps between re-extractions of the model outline
     prior_deg: float = 20.0             # sigma of a bone's rotation away from the prediction
     prior_px: float = 6.0               # sigma of the root's motion away from the prediction
-    velocity_share: float = 0.4         # share of the last frame's motion predicted again
+    velocity_share: float = 0.7         # share of the last frame's motion predicted again
     damping: float = 1e-2               # initial Levenberg-Marquardt lambda
     max_step_deg: float = 25.0          # largest rotation of one bone in one step
     track_tail: bool = True             # the paper leaves the tail out; here it is tracked
@@ -397,8 +397,8 @@ class _FrameFit:
         if len(rows):
             # every bone's step and its halvings tested at once; each takes the largest that holds
             steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
-            turned = turned_bases(basis, world, self.freedoms, rows, steps, self.axes_at(world))
             bones = self.freedoms.bones[rows]
+            turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, self.axes_at(world)), bones)
             tested = np.broadcast_to(bones, steps.shape).ravel()
             holds = ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
             level, column = holds.argmax(axis=0), np.arange(len(rows))
