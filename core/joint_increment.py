@@ -45,9 +45,9 @@ class FreedomAxes:
     """The world directions of the freedoms, as (3, 3) columns x, y, z: `plane`, the Subject
     Plane's axes, which the root moves along and yaws about; `body`, the plane's axes turned
     about its up axis by the body's heading since it stood side-on in the plane, which the bones
-    and the whole-body tilt turn about. Side-on the two agree; on an animal that has turned towards the camera a
-    leg still swings in its own sagittal plane and the tilt still pitches the body, where turns
-    about the plane's normal would roll it onto its side."""
+    and the whole-body tilt turn about. Side-on the two agree; on an animal that has turned
+    towards the camera a leg still swings in its own sagittal plane and the tilt still pitches
+    the body, where turns about the plane's normal would roll it onto its side."""
 
     plane: np.ndarray
     body: np.ndarray
