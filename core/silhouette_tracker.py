@@ -394,19 +394,34 @@ class _FrameFit:
         delta = delta.copy()
         rows = np.flatnonzero(delta[:len(self.freedoms.bones)])
         rotated = basis.copy()
+        axes = self.axes_at(world)
         if len(rows):
             # every bone's step and its halvings tested at once; each takes the largest that holds
             steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
             bones = self.freedoms.bones[rows]
-            turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, self.axes_at(world)), bones)
+            turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, axes), bones)
             tested = np.broadcast_to(bones, steps.shape).ravel()
             holds = ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
             level, column = holds.argmax(axis=0), np.arange(len(rows))
             kept = holds[level, column]
             delta[rows] = np.where(kept, steps[level, column], 0.0)
             rotated[bones[kept]] = turned[level[kept], column[kept]]
-        trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, self.axes_at(world), rotated)
+        trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, axes, rotated)
         return trial_basis, trial_world, delta
+
+    def refit(self, reference, delta):
+        """A hypothesis: `delta` applied to the linearization `reference` within the joint limits,
+        refitted for `swap_iterations` on its own outline. Returns it and its total increment
+        (the applied step not included: a hypothesis's jump is not carried on as motion)."""
+        basis, world, _ = self.step_with_limits(reference.basis, reference.world, delta,
+                                                LimitTest(self.model, reference.basis))
+        return self.solve(basis, world, self.settings.swap_iterations, final_outline=False)
+
+    def with_outline(self, linearization):
+        """The linearization with a fresh outline (its silhouette), re-extracted if it has none."""
+        if linearization.model_mask is not None:
+            return linearization
+        return self.linearize(linearization.basis, linearization.world)
 
     def solve(self, basis, world, iterations, final_outline=True):
         """Levenberg-Marquardt from (basis, world), the prior centred there. The outline is
@@ -678,10 +693,9 @@ def _reach_uncovered(fit, best, motion):
         delta = reach_increment(fit, reference.world, leg, pixel)
         if not delta.any():
             continue
-        b, w, delta = fit.step_with_limits(reference.basis, reference.world, delta, LimitTest(model, reference.basis))
-        other, other_total = fit.solve(b, w, settings.swap_iterations, final_outline=False)
+        other, other_total = fit.refit(reference, delta)
         if other.cost < best.cost * (1 - settings.swap_margin):
-            best = other if other.model_mask is not None else fit.linearize(other.basis, other.world)
+            best = fit.with_outline(other)
             motion = reference_motion + other_total
             fit.counts["reached"] = fit.counts.get("reached", 0) + 1
     return best, motion
@@ -720,11 +734,11 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     """
     settings = _own(settings)
     basis = np.array(previous.basis, np.float64)
+    world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     side_on = getattr(previous, "side_on", None)
     if side_on is None:         # a state from elsewhere (the paper's tracker): side-on as it stands
-        side_on = root_rotation(model, forward_kinematics(model.skeleton, basis, root=model.armature_matrix))
+        side_on = root_rotation(model, world)
     fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on if settings.turn_with_body else None)
-    world = fit.world_of(basis)
     velocity = getattr(previous, "velocity", None)
     if velocity is None or len(velocity) != fit.freedoms.size:
         velocity = np.zeros(fit.freedoms.size)
@@ -750,13 +764,11 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
                 delta = swapped_increment(model, reference.world, fit.freedoms, fit.axes_at(reference.world), pair, skip)
                 if not delta.any():
                     continue
-                b, w, delta = fit.step_with_limits(reference.basis, reference.world, delta,
-                                                   LimitTest(model, reference.basis))
-                other, other_total = fit.solve(b, w, settings.swap_iterations, final_outline=False)
+                other, other_total = fit.refit(reference, delta)
                 base = max(reference.cost, 1e-12)
                 closeness = 1.0 - min(abs(other.cost - reference.cost) / (settings.swap_margin * base), 1.0)
                 if other.cost < best.cost * (1 - settings.swap_margin):
-                    best = other if other.model_mask is not None else fit.linearize(other.basis, other.world)
+                    best = fit.with_outline(other)
                     motion = _swap_velocity(model, fit.freedoms, reference_motion, pair, skip) + other_total
                     swapped = [p for p in swapped if p != pair] + [pair]
                 ambiguity = max(ambiguity, closeness)
