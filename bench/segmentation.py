@@ -35,6 +35,7 @@ from contour_mocap.bench.datasets.contract import Dataset
 from contour_mocap.core.frames import FrameSource
 from contour_mocap.core.segment import SegmentSettings, propagate
 from contour_mocap.core.segment_init import correct_mask
+from contour_mocap.core.segment_run import clip_plate
 
 DAVIS = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "davis2016_480p"
 
@@ -98,7 +99,7 @@ def run(clip, correction_every=0, settings=SegmentSettings()):
     frames = ((i, image) for i, _, image in source.frames())
     per_frame, flagged = {}, []
     start = time.perf_counter()
-    for result in propagate(frames, keys, settings):
+    for result in propagate(frames, keys, settings, plate=clip_plate(source, settings)):
         if not result.key:
             per_frame[result.index] = jaccard(result.mask, clip.truth(result.index))
         if result.flagged:
@@ -131,12 +132,13 @@ def run_with_strokes(clip, every=20, settings=SegmentSettings()):
     """Per-frame J of the uncorrected frames with a stroke correction every `every` frames."""
     source = clip.source
     key, start, per_frame, earlier = clip.truth(0), 0, {}, []
+    plate = clip_plate(source, settings)
     while start < len(source):
         stop = min(start + every, len(source) - 1)
         frames = ((i, image) for i, _, image in source.frames(start, stop))
         history = [(source.read(i), mask) for i, mask in earlier]  # as the operator's re-run does
         earlier.append((start, key))
-        for result in propagate(frames, {start: key}, settings, earlier_keys=history):
+        for result in propagate(frames, {start: key}, settings, earlier_keys=history, plate=plate):
             if result.index == stop and stop == start + every:
                 truth = clip.truth(stop)
                 keep, remove = strokes_from_truth(result.mask, truth)
@@ -150,13 +152,14 @@ def run_with_strokes(clip, every=20, settings=SegmentSettings()):
 
 
 def speed(clip, threads, settings):
-    """Frames per second of decode + segmentation (ground-truth reads excluded)."""
+    """Frames per second of decode + segmentation, the plate's pass over the clip included
+    (ground-truth reads excluded)."""
     cv2.setNumThreads(threads)
     source = clip.source
     keys = {0: clip.truth(0)}
     frames = ((i, image) for i, _, image in source.frames())
     start, cpu = time.perf_counter(), time.process_time()
-    count = sum(1 for _ in propagate(frames, keys, settings))
+    count = sum(1 for _ in propagate(frames, keys, settings, plate=clip_plate(source, settings)))
     return count / (time.perf_counter() - start), count / (time.process_time() - cpu)
 
 
@@ -192,10 +195,11 @@ def main(argv=None):
     parser.add_argument("--work-scale", type=float, default=SegmentSettings().work_scale)
     parser.add_argument("--thin-width", type=int, default=SegmentSettings().thin_width,
                         help="working px below which parts far from the body are trimmed (1: no trimming)")
+    parser.add_argument("--no-plate", action="store_true", help="without the background plate (step 15)")
     parser.add_argument("--seeds", type=int, default=1,
                         help="repeat the first-mask-only run with this many seeds (mean and range)")
     args = parser.parse_args(argv)
-    settings = SegmentSettings(work_scale=args.work_scale, thin_width=args.thin_width)
+    settings = SegmentSettings(work_scale=args.work_scale, thin_width=args.thin_width, plate=not args.no_plate)
     all_threads = cv2.getNumThreads()
     report = {"settings": settings.__dict__, "sequences": {}}
     clips = [DatasetClip(folder) for folder in args.dataset] or [DavisClip(s) for s in args.sequences]

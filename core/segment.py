@@ -18,6 +18,7 @@ import numpy as np
 from .errors import InputError
 from .segment_colour import RNG_SEED, ColourModel, fit_gmm
 from .segment_flow import MaskWarper
+from .segment_plate import log_odds, standing_out
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,10 @@ class SegmentSettings:
     relocate_reach: float = 16.0    # px searched around the moved mask, plus twice the speed
     relocate_margin: float = 0.02   # agreement gain (per mask pixel, -1..1 scale) needed to move
     seed: int = RNG_SEED            # of the colour models' sampling and k-means: same seed, same masks
+    plate: bool = True              # the clip's background plate adds evidence (camera still or panning)
+    plate_threshold: float = 10.0   # Lab distance beyond the plate's colours above which a pixel leans to the subject
+    plate_gain: float = 1.0         # log-odds the plate adds at most (the colour ratio spans about -5..5)
+    plate_share: float = 0.7        # used only when this share of the first key mask stands out from it
 
     def __post_init__(self):
         if not 0.1 <= self.work_scale <= 1.0:
@@ -94,11 +99,13 @@ def _disc(radius):
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
-def cut(image, prior, colour, settings, speed=0.0):
+def cut(image, prior, colour, settings, speed=0.0, odds=None):
     """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool,
     or None when GrabCut cannot run on the frame's colours.
 
-    `speed` (full-frame px per frame) widens the band where the cut may move the edge."""
+    `speed` (full-frame px per frame) widens the band where the cut may move the edge; `odds`,
+    called with the crop (y0, y1, x0, x1), gives extra subject evidence for the feature image
+    (the background plate's) or None."""
     height, width = prior.shape
     radius = settings.work(min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius))
     rows = np.flatnonzero(prior.any(axis=1))
@@ -137,7 +144,7 @@ def cut(image, prior, colour, settings, speed=0.0):
         sure = (labels == cv2.GC_BGD) | (labels == cv2.GC_PR_BGD)
     if sure.sum() < 8:  # the band fills the frame: no background to learn from
         return None
-    features = colour.features(crop)
+    features = colour.features(crop, None if odds is None else odds((y0, y1, x0, x1)))
     background_gmm = fit_gmm(features[sure], seed=settings.seed)
     try:
         cv2.grabCut(features, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
@@ -255,14 +262,15 @@ class Propagator:
     """Segments frames in order, each from the one before; key frames reset it.
 
     Holds only the previous frame at the working scale, so memory does not grow with the clip.
+    `plate` is the clip's BackgroundPlate at the working scale (`work_shape_of`), or None.
     """
 
-    def __init__(self, frame_shape, settings=SegmentSettings()):
+    def __init__(self, frame_shape, settings=SegmentSettings(), plate=None):
         self.settings = settings
+        self._plate = plate
+        self._plate_trusted = None  # decided on the first key frame
         self.frame_shape = tuple(frame_shape[:2])
-        height, width = self.frame_shape
-        self.work_shape = (max(int(round(height * settings.work_scale)), 8),
-                           max(int(round(width * settings.work_scale)), 8))
+        self.work_shape = work_shape_of(self.frame_shape, settings)
         self._warper = MaskWarper(self.work_shape, settings.flow_preset)
         self._colour = ColourModel(settings.seed)
         self._grey = None
@@ -278,6 +286,19 @@ class Propagator:
         if small.dtype == bool:
             levels *= 255
         return cv2.resize(levels, self.frame_shape[::-1], interpolation=cv2.INTER_LINEAR) > 127
+
+    def _odds(self, index, small, key_mask=None, box=None):
+        """The plate's log-odds for this frame (or its `box`), or None when there is no plate
+        or the first key frame showed the subject partly in it (it moved too little)."""
+        if self._plate is None or self._plate_trusted is False:
+            return None
+        difference = self._plate.difference(index, small, box)
+        if self._plate_trusted is None:
+            share = standing_out(difference, key_mask, self.settings.plate_threshold)
+            self._plate_trusted = share >= self.settings.plate_share
+            if not self._plate_trusted:
+                return None
+        return log_odds(difference, self.settings.plate_threshold, self.settings.plate_gain)
 
     def _check_frame(self, index, image):
         if image is None or image.ndim != 3 or image.shape[:2] != self.frame_shape:
@@ -296,7 +317,7 @@ class Propagator:
         mask = check_key_mask(mask, self.frame_shape, f"the mask of key frame {index}")
         small = self._small(image)
         small_mask = self._small(mask.astype(np.float32))
-        self._colour.learn(small, small_mask > 0.5)
+        self._colour.learn(small, small_mask > 0.5, self._odds(index, small, small_mask > 0.5))
         self._grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
         self._mask = small_mask
         self._key_area = float((small_mask > 0.5).sum())
@@ -332,7 +353,8 @@ class Propagator:
             result, reason = prior, lost_reason(prior, prior, self.work_shape, self._key_area, self.settings)
             carried = self._mask  # hold the last position: the subject may come back
         else:
-            result = cut(small, prior, self._colour, self.settings, speed)
+            odds = None if self._plate is None else (lambda box: self._odds(index, small, box=box))
+            result = cut(small, prior, self._colour, self.settings, speed, odds)
             if result is None:
                 result = prior
                 reason = "GrabCut could not cut this frame: the moved mask was kept"
@@ -353,8 +375,14 @@ class Propagator:
         return FrameMask(index, full, translation, flag=reason)
 
 
+def work_shape_of(frame_shape, settings):
+    """(height, width) of the working scale for frames of `frame_shape`."""
+    height, width = frame_shape[:2]
+    return (max(int(round(height * settings.work_scale)), 8), max(int(round(width * settings.work_scale)), 8))
+
+
 def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_next_key=False,
-              earlier_keys=(), progress=None, total=None):
+              earlier_keys=(), progress=None, total=None, plate=None):
     """Yield a FrameMask for each (index, image) of `frames`, in order.
 
     `keys` maps frame index -> artist-checked mask; the first frame must be one. `excluded`
@@ -363,6 +391,7 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
     learned into the colour models (a re-run from a correction keeps what the artist checked
     before it). With `until_next_key` the run stops before the next key frame after the
     first (re-propagating a correction leaves the frames from the next correction on alone).
+    `plate`: the clip's BackgroundPlate at the working scale (its frame indices as in `frames`).
     Stopping early is the caller's: stop iterating, everything yielded is final.
     """
     excluded = excluded or {}
@@ -373,7 +402,7 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
                 raise InputError(f"the first frame to segment ({index}) has no mask to start from")
             if image is None or np.asarray(image).ndim != 3:
                 raise InputError(f"frame {index} is not a colour image")
-            propagator = Propagator(image.shape, settings)
+            propagator = Propagator(image.shape, settings, plate if settings.plate else None)
             for earlier_image, earlier_mask in earlier_keys:
                 propagator.learn_colours(earlier_image, earlier_mask)
         elif until_next_key and index in keys:

@@ -90,11 +90,12 @@ class ColourModel:
         self._background = np.zeros(_BINS ** 3)
         self._prior = None  # count every bin starts from
         self.log_ratio_table = np.zeros(_BINS ** 3, np.float32)
-        self._samples = []  # subject pixels sampled from each key frame
+        self._samples = []  # per key frame: subject pixels sampled, and their extra odds
         self.subject_gmm = None
 
-    def learn(self, image, mask):
-        """Add one artist-checked frame (BGR uint8, bool mask of the same size)."""
+    def learn(self, image, mask, odds=None):
+        """Add one artist-checked frame (BGR uint8, bool mask of the same size); `odds` is
+        the extra per-pixel evidence its features carry (see `features`)."""
         bins = _bin_index(image)
         self._subject += np.bincount(bins[mask], minlength=_BINS ** 3)
         self._background += np.bincount(bins[~mask], minlength=_BINS ** 3)
@@ -105,22 +106,27 @@ class ColourModel:
         ratio = np.log(subject / subject.sum()) - np.log(background / background.sum())
         self.log_ratio_table = ratio.astype(np.float32)
         pixels = image[mask]
+        extra = np.zeros(len(pixels), np.float32) if odds is None else odds[mask]
         rng = np.random.default_rng(self._seed + len(self._samples))
         if len(pixels) > _SAMPLES:
-            pixels = pixels[rng.choice(len(pixels), _SAMPLES, replace=False)]
-        self._samples.append(pixels)
-        pool = np.concatenate(self._samples)[:, None, :]  # features of every key's samples under
-        self.subject_gmm = fit_gmm(self.features(pool), seed=self._seed)  # the ratio as it is now
+            chosen = rng.choice(len(pixels), _SAMPLES, replace=False)
+            pixels, extra = pixels[chosen], extra[chosen]
+        self._samples.append((pixels, extra))
+        pool = np.concatenate([p for p, _ in self._samples])[:, None, :]  # features of every key's
+        pool_odds = np.concatenate([e for _, e in self._samples])[:, None]  # samples under the ratio as it is now
+        self.subject_gmm = fit_gmm(self.features(pool, pool_odds), seed=self._seed)
 
-    def features(self, image):
+    def features(self, image, odds=None):
         """The image as GrabCut sees it: lightness, the key frames' log ratio, blue-yellow.
 
         cv2.grabCut takes 8-bit three-channel images and models them with its own GMMs; giving it
         the histogram's verdict as a channel lets both its GMMs and its edge weights use what the
-        key frames say about colour, which 5 Gaussians on BGR cannot express.
+        key frames say about colour, which 5 Gaussians on BGR cannot express. `odds` (log-odds
+        per pixel: how unlike the clip's background plate it is) adds to that channel.
         """
         lab = cv2.cvtColor(image, cv2.COLOR_BGR2LAB)
-        ratio = np.clip(self.log_ratio(image) * _RATIO_GAIN + 128, 0, 255).astype(np.uint8)
+        ratio = self.log_ratio(image) if odds is None else self.log_ratio(image) + odds
+        ratio = np.clip(ratio * _RATIO_GAIN + 128, 0, 255).astype(np.uint8)
         return np.ascontiguousarray(np.dstack([lab[..., 0], ratio, lab[..., 2]]))
 
     def log_ratio(self, image):

@@ -10,7 +10,8 @@ is whole, the failing one is never written).
 import time
 
 from .errors import InputError
-from .segment import SegmentSettings, propagate
+from .segment import SegmentSettings, propagate, work_shape_of
+from .segment_plate import BackgroundPlate
 
 TRANSLATION_FOLDER = "translation"  # masks without the excluded region (e.g. the tail)
 
@@ -44,10 +45,11 @@ class SegmentRun:
         self._store_keys = store_keys
         self._keep_on_error = keep_on_error
         self._excluded = excluded
+        plate = clip_plate(source, settings)
         frames = ((index, image) for index, _, image in source.frames(self.start, self.end))
         earlier = ((source.read(index), mask) for index, mask in earlier_keys)
         self._results = propagate(frames, keys, settings, excluded=excluded, until_next_key=until_next_key,
-                                  earlier_keys=earlier)
+                                  earlier_keys=earlier, plate=plate)
         self._started = time.perf_counter()
         cache.begin()
 
@@ -85,3 +87,16 @@ class SegmentRun:
     def abort(self):
         self._results.close()
         self.cache.discard()
+
+
+def clip_plate(source, settings):
+    """The background plate of the whole clip (all of it: the more background seen, the better),
+    or None when the settings leave it out or the clip has none. A frame that cannot be read
+    leaves it out too; the propagation then reports that frame when it reaches it."""
+    if not settings.plate:
+        return None
+    try:
+        shape = work_shape_of(source.read(0).shape, settings)
+        return BackgroundPlate.from_frames((image for _, _, image in source.frames()), len(source), shape)
+    except InputError:
+        return None

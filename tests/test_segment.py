@@ -13,12 +13,12 @@ from contour_mocap.core.frames import FrameSource
 from contour_mocap.core.segment import SegmentSettings, check_key_mask, propagate, trim_thin
 from contour_mocap.core.segment_cache import MaskCache
 from contour_mocap.core.segment_init import correct_mask, mask_from_box, rasterize_strokes
-from contour_mocap.core.segment_run import SegmentRun
+from contour_mocap.core.segment_run import SegmentRun, clip_plate
 
 from conftest import DATA, REPO, data_path, ensure_registered
 
 # Generous floors (bench/segmentation.py prints the real figures): regressions fail, noise does not.
-FLOORS = {"dog": 0.85, "dog-agility": 0.75}
+FLOORS = {"dog": 0.85, "dog-agility": 0.77}
 
 
 def frames_dir(sequence):
@@ -42,8 +42,9 @@ def davis_j():
         source = FrameSource(frames_dir(sequence))
         keys = {0: truth(sequence, source.names[0])}
         frames = ((i, image) for i, _, image in source.frames())
+        plate = clip_plate(source, SegmentSettings())
         scores = [jaccard(r.mask, truth(sequence, source.names[r.index]))
-                  for r in propagate(frames, keys) if not r.key]
+                  for r in propagate(frames, keys, plate=plate) if not r.key]
         assert len(scores) == len(source) - 1
         means[sequence] = float(np.mean(scores))
     return means
@@ -310,12 +311,13 @@ def test_the_cut_does_not_creep_up_the_frame_edge_as_the_dog_leaves():
     and a hedge that look like its coat. Relocation used to slide the edge-cut mask up onto them
     (7-11 working px a frame) and the cut followed along the border (frames 22-24: 728-3614,
     4182-7064 and 6908-20496 pixels further than 5 % of the frame from the dog over three
-    seeds, mean J 0.67-0.71); now 24, 1048-1452 and 417, mean J 0.77-0.78."""
+    seeds, mean J 0.67-0.71); then 24, 1048-1452 and 417, mean J 0.77-0.78; with the background
+    plate (step 15) 24, 1039-1469 and 412, mean J 0.82."""
     source = FrameSource(frames_dir("dog-agility"))
     keys = {0: truth("dog-agility", source.names[0])}
     frames = ((i, image) for i, _, image in source.frames(0, 24))
     far, scores = [], []
-    for result in propagate(frames, keys):
+    for result in propagate(frames, keys, plate=clip_plate(source, SegmentSettings())):
         if result.index < 22:
             continue
         gt = truth("dog-agility", source.names[result.index])

@@ -1,0 +1,146 @@
+"""The clip's background with the subject taken out (a plate), and how unlike it each pixel is.
+
+Where the camera stands or pans (turns on the spot), consecutive frames are related by a
+homography, and laid into one frame's coordinates the frames' per-pixel median is the
+background: the subject, which moves over it, is in the minority at every pixel. A pixel that
+differs from the plate is likely subject. The key frames' colours cannot say that of a white
+head in front of a green fence when white poles stand elsewhere in the frame (both models have
+white); the plate can, since that pixel of the plate is green.
+
+A plate only helps when the subject moved enough over the clip to leave every part of the
+background at least half the time; a subject the camera follows at walking pace leaves some of
+itself in the plate, and the caller checks that on the key frame (`standing_out`).
+"""
+
+import cv2
+import numpy as np
+
+_CORNERS = 100         # corners tracked between consecutive frames for their homography
+_RANSAC_PX = 1.0       # working px: inlier distance of the homography fit
+_MIN_INLIERS = 30      # fewer: the frames are not one rigid background (or too plain to tell)
+_MIN_SAMPLES = 3       # plate pixels seen by fewer sampled frames are unknown
+_MAX_AREA = 16         # a plate larger than this many frames: the camera travels, no plate
+_MATCH_RADIUS = 2      # working px: the homography is not exact at the poles' edges
+_SCALE = 6.0           # Lab units over which the evidence turns from background to subject
+
+
+def _homography(previous_grey, grey):
+    """The homography taking `previous_grey`'s pixels to `grey`'s, or None if no single one holds."""
+    corners = cv2.goodFeaturesToTrack(previous_grey, _CORNERS, 0.01, 5)
+    if corners is None or len(corners) < _MIN_INLIERS:
+        return None
+    moved, found, _ = cv2.calcOpticalFlowPyrLK(previous_grey, grey, corners, None, winSize=(11, 11), maxLevel=2)
+    found = found.ravel() == 1
+    if found.sum() < _MIN_INLIERS:
+        return None
+    matrix, inliers = cv2.findHomography(corners[found], moved[found], cv2.RANSAC, _RANSAC_PX)
+    if matrix is None or inliers.sum() < _MIN_INLIERS:
+        return None
+    return matrix
+
+
+def _median(stack):
+    """Per pixel median of the finite samples along the first axis, NaN where fewer than
+    _MIN_SAMPLES; a sort puts the NaNs last, several times faster than nanmedian."""
+    counts = np.isfinite(stack[..., :1]).sum(axis=0)
+    ordered = np.sort(stack, axis=0)
+    low = np.take_along_axis(ordered, np.maximum((counts - 1) // 2, 0)[None], axis=0)[0]
+    high = np.take_along_axis(ordered, np.minimum(counts // 2, len(stack) - 1)[None], axis=0)[0]
+    median = (low + high) / 2
+    median[counts[..., 0] < _MIN_SAMPLES] = np.nan
+    return median
+
+
+class BackgroundPlate:
+    """A median plate of the clip at the working scale, and where each frame lies on it."""
+
+    def __init__(self, to_plate, plate, shape):
+        self._from_plate = [np.linalg.inv(m) for m in to_plate]  # per frame: plate px -> frame px
+        self._shape = shape  # the frames' (height, width) at the working scale
+        # Each plate pixel's colour range over its neighbourhood: the homography is not exact at
+        # the poles' edges, so a pixel matches the plate when its colour lies within the range of
+        # the plate's colours near it (per channel; an erosion and a dilation, not a search).
+        known = np.isfinite(plate[..., 0])
+        window = np.ones((2 * _MATCH_RADIUS + 1,) * 2, np.uint8)
+        low = cv2.erode(np.where(known[..., None], plate, np.float32(1e4)), window)
+        self._low = np.dstack([low, known.astype(np.float32)])  # one warp carries both
+        self._high = cv2.dilate(np.where(known[..., None], plate, np.float32(-1e4)), window)
+
+    @classmethod
+    def from_frames(cls, frames, count, work_shape, max_samples=15):
+        """The plate of `count` frames (BGR uint8, in order) at `work_shape` (height, width), or
+        None when consecutive frames are not related by one homography (a moving camera seeing
+        depth, a plain image) or the camera sweeps more than _MAX_AREA frames' area.
+
+        Only `max_samples` frames, spread evenly, are kept for the median, so memory does not
+        grow with the clip."""
+        sampled = set(np.linspace(0, count - 1, min(count, max_samples)).round().astype(int).tolist())
+        height, width = work_shape
+        corners = np.float32([[0, 0], [width, 0], [width, height], [0, height]]).reshape(-1, 1, 2)
+        low, high = np.zeros(2), np.array([width, height], float)
+        to_first, samples, previous = [], [], None
+        for index, image in enumerate(frames):
+            # the homography needs only grey levels: a linear resize of the grey frame is several
+            # times cheaper than the area resize the propagation uses, which the samples keep
+            grey = cv2.resize(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), (width, height), interpolation=cv2.INTER_LINEAR)
+            if previous is None:
+                to_first.append(np.eye(3))
+            else:
+                step = _homography(grey, previous)  # this frame's pixels -> the previous one's
+                if step is None:
+                    return None
+                to_first.append(to_first[-1] @ step)
+                reach = cv2.perspectiveTransform(corners, to_first[-1])[:, 0]
+                low, high = np.minimum(low, reach.min(axis=0)), np.maximum(high, reach.max(axis=0))
+                if np.prod(high - low) > _MAX_AREA * width * height:
+                    return None
+            if index in sampled:
+                small = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+                samples.append((index, cv2.cvtColor(small, cv2.COLOR_BGR2LAB)))
+            previous = grey
+        if previous is None:
+            return None
+        low, high = np.floor(low), np.ceil(high)
+        size = (int(high[0] - low[0]), int(high[1] - low[1]))
+        shift = np.array([[1, 0, -low[0]], [0, 1, -low[1]], [0, 0, 1]])
+        to_plate = [shift @ m for m in to_first]
+        stack = np.empty((len(samples), size[1], size[0], 3), np.float32)
+        inside = np.full((height, width), 255, np.uint8)
+        for row, (index, lab) in enumerate(samples):
+            stack[row] = cv2.warpPerspective(lab, to_plate[index], size, flags=cv2.INTER_LINEAR)
+            seen = cv2.warpPerspective(inside, to_plate[index], size, flags=cv2.INTER_LINEAR) == 255
+            stack[row][~seen] = np.nan
+        return cls(to_plate, _median(stack), (height, width))
+
+    def difference(self, index, image, box=None):
+        """Per pixel of frame `index` (BGR uint8 at the working scale, or its `box` (y0, y1, x0,
+        x1) only), the Lab distance from its colour to the range of the plate's colours around
+        it; NaN where the plate does not know the background."""
+        y0, y1, x0, x1 = box or (0, self._shape[0], 0, self._shape[1])
+        to_box = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1]]) @ self._from_plate[index]
+        warp = dict(dsize=(x1 - x0, y1 - y0), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+        low = cv2.warpPerspective(self._low, to_box, borderValue=(1e4, 1e4, 1e4, 0), **warp)
+        high = cv2.warpPerspective(self._high, to_box, borderValue=(-1e4,) * 3, **warp)
+        known = low[..., 3] > 0
+        lab = cv2.cvtColor(np.ascontiguousarray(image[y0:y1, x0:x1]), cv2.COLOR_BGR2LAB).astype(np.float32)
+        beyond = np.maximum(np.maximum(lab - high, low[..., :3] - lab), 0)
+        distance = np.sqrt((beyond * beyond).sum(axis=2))
+        distance[~known] = 0.0
+        distance = cv2.GaussianBlur(distance, (0, 0), 1.0)
+        distance[~known] = np.nan
+        return distance
+
+
+def standing_out(difference, mask, threshold):
+    """Share of the mask's pixels that differ from the plate by more than `threshold` (unknown
+    ones count as not): low when the subject stayed put long enough to be part of the plate."""
+    if not mask.any():
+        return 0.0
+    return float((np.nan_to_num(difference[mask], nan=0.0) > threshold).sum() / mask.sum())
+
+
+def log_odds(difference, threshold, gain):
+    """Evidence for the subject in log-odds units: +gain well above `threshold`, -gain well
+    below, 0 where the plate does not know the background."""
+    odds = gain * np.tanh((np.nan_to_num(difference, nan=threshold) - threshold) / _SCALE)
+    return odds.astype(np.float32)

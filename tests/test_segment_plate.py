@@ -1,0 +1,76 @@
+"""The background plate (core/segment_plate.py) on the DAVIS dogs: what it separates, when it is
+trusted, and what it adds to the propagation."""
+
+import cv2
+import numpy as np
+
+from contour_mocap.core.frames import FrameSource
+from contour_mocap.core.segment import SegmentSettings, propagate, work_shape_of
+from contour_mocap.core.segment_plate import BackgroundPlate, standing_out
+from contour_mocap.core.segment_run import clip_plate
+
+from test_segment import frames_dir, jaccard, truth
+
+SETTINGS = SegmentSettings()
+
+
+def _plate_and_differences(sequence):
+    source = FrameSource(frames_dir(sequence))
+    shape = work_shape_of(source.read(0).shape, SETTINGS)
+    plate = BackgroundPlate.from_frames((image for _, _, image in source.frames()), len(source), shape)
+    assert plate is not None
+    for index, name, image in source.frames():
+        small = cv2.resize(image, shape[::-1], interpolation=cv2.INTER_AREA)
+        mask = cv2.resize(truth(sequence, name).astype(np.uint8), shape[::-1], interpolation=cv2.INTER_AREA) > 0
+        yield plate.difference(index, small), mask
+
+
+def test_the_dog_stands_out_from_the_plate_of_a_panning_clip():
+    """dog-agility: the camera pans a little as the dog runs through the poles. On every frame
+    the dog's pixels differ from the plate (their median Lab distance beyond the plate's colours
+    is 19.7 on the least clear frame, 33.7 typical) while the background around it matches (the
+    ring's median 11.6 at most, 4.6 typical; the setting's threshold is 10)."""
+    inside, around = [], []
+    for difference, mask in _plate_and_differences("dog-agility"):
+        ring = (cv2.dilate(mask.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0) & ~mask
+        inside.append(np.nanmedian(difference[mask]))
+        around.append(np.nanmedian(difference[ring]))
+    assert len(inside) == 25
+    assert min(inside) > 1.5 * SETTINGS.plate_threshold, inside
+    assert np.median(around) < 0.6 * SETTINGS.plate_threshold and max(around) < 1.5 * SETTINGS.plate_threshold, around
+
+
+def test_a_dog_the_camera_follows_at_walking_pace_is_partly_in_the_plate():
+    """dog: the dog walks slowly and the camera follows it, so the median keeps some of it; the
+    share of its first mask standing out (0.60) is below the setting's 0.7 and the plate is not
+    used, while dog-agility's (0.79) is above it."""
+    shares = {}
+    for sequence in ("dog", "dog-agility"):
+        difference, mask = next(_plate_and_differences(sequence))
+        shares[sequence] = standing_out(difference, mask, SETTINGS.plate_threshold)
+    assert shares["dog"] < SETTINGS.plate_share <= shares["dog-agility"], shares
+
+
+def test_the_plate_brings_back_the_parts_the_key_colours_cannot_tell():
+    """dog-agility's white head and chest in front of a green fence, with white poles elsewhere:
+    the key frame's colours leave them neutral and the cut lost them at the poles. With the plate
+    the mean J is 0.818 against 0.803 (three seeds: 0.817-0.821 against 0.789-0.803)."""
+    source = FrameSource(frames_dir("dog-agility"))
+    keys = {0: truth("dog-agility", source.names[0])}
+    means = {}
+    for use in (True, False):
+        settings = SegmentSettings(plate=use)
+        frames = ((i, image) for i, _, image in source.frames())
+        scores = [jaccard(r.mask, truth("dog-agility", source.names[r.index]))
+                  for r in propagate(frames, keys, settings, plate=clip_plate(source, settings)) if not r.key]
+        means[use] = float(np.mean(scores))
+    assert means[True] > means[False], means
+    assert means[True] >= 0.81, means
+
+
+def test_frames_without_one_background_motion_have_no_plate():
+    """Noise frames share no background: no homography holds, so there is no plate, and the
+    propagation runs on the colours alone."""
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (96, 128, 3), dtype=np.uint8) for _ in range(4)]
+    assert BackgroundPlate.from_frames(iter(frames), len(frames), (48, 64)) is None
