@@ -67,50 +67,14 @@ class BackgroundPlate:
         self._high = cv2.dilate(np.where(known[..., None], plate, np.float32(-1e4)), window)
 
     @classmethod
-    def from_frames(cls, frames, count, work_shape, max_samples=15):
-        """The plate of `count` frames (BGR uint8, in order) at `work_shape` (height, width), or
-        None when consecutive frames are not related by one homography (a moving camera seeing
-        depth, a plain image) or the camera sweeps more than _MAX_AREA frames' area.
-
-        Only `max_samples` frames, spread evenly, are kept for the median, so memory does not
-        grow with the clip."""
-        sampled = set(np.linspace(0, count - 1, min(count, max_samples)).round().astype(int).tolist())
-        height, width = work_shape
-        corners = np.float32([[0, 0], [width, 0], [width, height], [0, height]]).reshape(-1, 1, 2)
-        low, high = np.zeros(2), np.array([width, height], float)
-        to_first, samples, previous = [], [], None
-        for index, image in enumerate(frames):
-            # the homography needs only grey levels: a linear resize of the grey frame is several
-            # times cheaper than the area resize the propagation uses, which the samples keep
-            grey = cv2.resize(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), (width, height), interpolation=cv2.INTER_LINEAR)
-            if previous is None:
-                to_first.append(np.eye(3))
-            else:
-                step = _homography(grey, previous)  # this frame's pixels -> the previous one's
-                if step is None:
-                    return None
-                to_first.append(to_first[-1] @ step)
-                reach = cv2.perspectiveTransform(corners, to_first[-1])[:, 0]
-                low, high = np.minimum(low, reach.min(axis=0)), np.maximum(high, reach.max(axis=0))
-                if np.prod(high - low) > _MAX_AREA * width * height:
-                    return None
-            if index in sampled:
-                small = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
-                samples.append((index, cv2.cvtColor(small, cv2.COLOR_BGR2LAB)))
-            previous = grey
-        if previous is None:
-            return None
-        low, high = np.floor(low), np.ceil(high)
-        size = (int(high[0] - low[0]), int(high[1] - low[1]))
-        shift = np.array([[1, 0, -low[0]], [0, 1, -low[1]], [0, 0, 1]])
-        to_plate = [shift @ m for m in to_first]
-        stack = np.empty((len(samples), size[1], size[0], 3), np.float32)
-        inside = np.full((height, width), 255, np.uint8)
-        for row, (index, lab) in enumerate(samples):
-            stack[row] = cv2.warpPerspective(lab, to_plate[index], size, flags=cv2.INTER_LINEAR)
-            seen = cv2.warpPerspective(inside, to_plate[index], size, flags=cv2.INTER_LINEAR) == 255
-            stack[row][~seen] = np.nan
-        return cls(to_plate, _median(stack), (height, width))
+    def from_frames(cls, frames, count, work_shape):
+        """The plate of `count` frames (BGR uint8, in order) at `work_shape`, or None (see
+        PlateBuilder)."""
+        builder = PlateBuilder(count, work_shape)
+        for image in frames:
+            if not builder.add(image):
+                return None
+        return builder.plate()
 
     def difference(self, index, image, box=None):
         """Per pixel of frame `index` (BGR uint8 at the working scale, or its `box` (y0, y1, x0,
@@ -144,3 +108,61 @@ def log_odds(difference, threshold, gain):
     below, 0 where the plate does not know the background."""
     odds = gain * np.tanh((np.nan_to_num(difference, nan=threshold) - threshold) / _SCALE)
     return odds.astype(np.float32)
+
+
+class PlateBuilder:
+    """Builds a BackgroundPlate one frame at a time (so a caller can show progress and stop).
+
+    There is no plate when consecutive frames are not related by one homography (a moving
+    camera seeing depth, a plain image) or the camera sweeps more than _MAX_AREA frames' area.
+    Only `max_samples` frames, spread evenly, are kept for the median, so memory does not grow
+    with the clip.
+    """
+
+    def __init__(self, count, work_shape, max_samples=15):
+        self._sampled = set(np.linspace(0, count - 1, min(count, max_samples)).round().astype(int).tolist())
+        self._height, self._width = work_shape
+        self._corners = np.float32([[0, 0], [self._width, 0], [self._width, self._height], [0, self._height]]).reshape(-1, 1, 2)
+        self._low, self._high = np.zeros(2), np.array([self._width, self._height], float)
+        self._to_first, self._samples, self._previous = [], [], None
+
+    def add(self, image):
+        """Take the next frame; False when the clip turns out to have no plate."""
+        size = (self._width, self._height)
+        # the homography needs only grey levels: a linear resize of the grey frame is several
+        # times cheaper than the area resize the propagation uses, which the samples keep
+        grey = cv2.resize(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), size, interpolation=cv2.INTER_LINEAR)
+        if self._previous is None:
+            self._to_first.append(np.eye(3))
+        else:
+            step = _homography(grey, self._previous)  # this frame's pixels -> the previous one's
+            if step is None:
+                return False
+            self._to_first.append(self._to_first[-1] @ step)
+            reach = cv2.perspectiveTransform(self._corners, self._to_first[-1])[:, 0]
+            self._low = np.minimum(self._low, reach.min(axis=0))
+            self._high = np.maximum(self._high, reach.max(axis=0))
+            if np.prod(self._high - self._low) > _MAX_AREA * self._width * self._height:
+                return False
+        index = len(self._to_first) - 1
+        if index in self._sampled:
+            small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+            self._samples.append((index, cv2.cvtColor(small, cv2.COLOR_BGR2LAB)))
+        self._previous = grey
+        return True
+
+    def plate(self):
+        """The median plate of the frames taken, or None if none was."""
+        if self._previous is None:
+            return None
+        low, high = np.floor(self._low), np.ceil(self._high)
+        size = (int(high[0] - low[0]), int(high[1] - low[1]))
+        shift = np.array([[1, 0, -low[0]], [0, 1, -low[1]], [0, 0, 1]])
+        to_plate = [shift @ m for m in self._to_first]
+        stack = np.empty((len(self._samples), size[1], size[0], 3), np.float32)
+        inside = np.full((self._height, self._width), 255, np.uint8)
+        for row, (index, lab) in enumerate(self._samples):
+            stack[row] = cv2.warpPerspective(lab, to_plate[index], size, flags=cv2.INTER_LINEAR)
+            seen = cv2.warpPerspective(inside, to_plate[index], size, flags=cv2.INTER_LINEAR) == 255
+            stack[row][~seen] = np.nan
+        return BackgroundPlate(to_plate, _median(stack), (self._height, self._width))

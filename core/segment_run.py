@@ -11,7 +11,7 @@ import time
 
 from .errors import InputError
 from .segment import SegmentSettings, propagate, work_shape_of
-from .segment_plate import BackgroundPlate
+from .segment_plate import PlateBuilder
 
 TRANSLATION_FOLDER = "translation"  # masks without the excluded region (e.g. the tail)
 
@@ -45,16 +45,44 @@ class SegmentRun:
         self._store_keys = store_keys
         self._keep_on_error = keep_on_error
         self._excluded = excluded
-        plate = clip_plate(source, settings)
-        frames = ((index, image) for index, _, image in source.frames(self.start, self.end))
-        earlier = ((source.read(index), mask) for index, mask in earlier_keys)
-        self._results = propagate(frames, keys, settings, excluded=excluded, until_next_key=until_next_key,
-                                  earlier_keys=earlier, plate=plate)
+        self.background_frames = len(source) if settings.plate else 0  # the plate's pass over the clip
+        self.background_read = 0
+        self._reading = read_plate(source, settings)
+
+        def results(plate):
+            frames = ((index, image) for index, _, image in source.frames(self.start, self.end))
+            earlier = ((source.read(index), mask) for index, mask in earlier_keys)
+            return propagate(frames, keys, settings, excluded=excluded, until_next_key=until_next_key,
+                             earlier_keys=earlier, plate=plate)
+        self._propagation = results
+        self._results = None
         self._started = time.perf_counter()
         cache.begin()
 
+    @property
+    def reading_background(self):
+        """True while the first pass reads the clip for its background plate."""
+        return self._results is None
+
+    @property
+    def progress(self):
+        """Work done, of `progress_total`: frames read for the plate, then frames segmented."""
+        return (self.background_read if self.reading_background else self.background_frames) + self.done
+
+    @property
+    def progress_total(self):
+        return self.background_frames + self.total
+
     def step(self):
-        """Segment one more frame; False once the range (or the stretch to the next key) is done."""
+        """Read one frame for the plate, or segment one more; False once the range (or the
+        stretch to the next key) is done."""
+        if self._results is None:
+            try:
+                next(self._reading)
+                self.background_read += 1
+                return True
+            except StopIteration as end:
+                self._results = self._propagation(end.value)
         try:
             result = next(self._results, None)
             if result is None:
@@ -85,18 +113,34 @@ class SegmentRun:
                 "fps": round(self.done / seconds, 2) if seconds > 0 else 0.0, "flagged": self.flagged}
 
     def abort(self):
-        self._results.close()
+        if self._results is not None:
+            self._results.close()
         self.cache.discard()
 
 
-def clip_plate(source, settings):
-    """The background plate of the whole clip (all of it: the more background seen, the better),
-    or None when the settings leave it out or the clip has none. A frame that cannot be read
-    leaves it out too; the propagation then reports that frame when it reaches it."""
+def read_plate(source, settings):
+    """Read the whole clip for its background plate (all of it: the more background seen, the
+    better), yielding once per frame; returns the plate, or None when the settings leave it out
+    or the clip has none. A frame that cannot be read leaves it out too; the propagation then
+    reports that frame when it reaches it."""
     if not settings.plate:
         return None
     try:
-        shape = work_shape_of(source.read(0).shape, settings)
-        return BackgroundPlate.from_frames((image for _, _, image in source.frames()), len(source), shape)
+        builder = PlateBuilder(len(source), work_shape_of(source.read(0).shape, settings))
+        for _, _, image in source.frames():
+            if not builder.add(image):
+                return None
+            yield
     except InputError:
         return None
+    return builder.plate()
+
+
+def clip_plate(source, settings):
+    """The clip's background plate, read in one go (see read_plate)."""
+    reading = read_plate(source, settings)
+    while True:
+        try:
+            next(reading)
+        except StopIteration as end:
+            return end.value

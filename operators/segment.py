@@ -219,7 +219,7 @@ class CONTOUR_MOCAP_OT_segment(bpy.types.Operator):
         if not self._prepare(context):
             return {'CANCELLED'}
         wm = context.window_manager
-        wm.progress_begin(0, self._run.total)
+        wm.progress_begin(0, self._run.progress_total)
         self._timer = wm.event_timer_add(0.01, window=context.window)
         wm.modal_handler_add(self)
         return {'RUNNING_MODAL'}
@@ -240,8 +240,12 @@ class CONTOUR_MOCAP_OT_segment(bpy.types.Operator):
         except _Failed:
             self._end_modal(context)
             return {'FINISHED'} if self._run.done else {'CANCELLED'}
-        wm.progress_update(self._run.done)
-        context.workspace.status_text_set(f"Segmenting: {self._run.done}/{self._run.total} frames (Esc stops)")
+        wm.progress_update(self._run.progress)
+        if self._run.reading_background:
+            status = f"Reading the clip's background: {self._run.background_read}/{self._run.background_frames} frames"
+        else:
+            status = f"Segmenting: {self._run.done}/{self._run.total} frames"
+        context.workspace.status_text_set(f"{status} (Esc stops)")
         return {'RUNNING_MODAL'}
 
     def _end_modal(self, context):

@@ -54,7 +54,7 @@ def test_a_dog_the_camera_follows_at_walking_pace_is_partly_in_the_plate():
 def test_the_plate_brings_back_the_parts_the_key_colours_cannot_tell():
     """dog-agility's white head and chest in front of a green fence, with white poles elsewhere:
     the key frame's colours leave them neutral and the cut lost them at the poles. With the plate
-    the mean J is 0.818 against 0.803 (three seeds: 0.817-0.821 against 0.789-0.803)."""
+    the mean J is 0.818 against 0.803 (three seeds: 0.818-0.820 against 0.789-0.803)."""
     source = FrameSource(frames_dir("dog-agility"))
     keys = {0: truth("dog-agility", source.names[0])}
     means = {}
