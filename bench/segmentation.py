@@ -62,13 +62,16 @@ class DatasetFrames:
     def __len__(self):
         return len(self.names)
 
-    def read(self, index):
-        return self.dataset.read_image(self.dataset.initial_frame + index)
+    def read(self, index, reduce=1):
+        image = self.dataset.read_image(self.dataset.initial_frame + index)
+        if reduce > 1:
+            image = cv2.resize(image, (image.shape[1] // reduce, image.shape[0] // reduce), interpolation=cv2.INTER_AREA)
+        return image
 
-    def frames(self, start=0, end=None):
+    def frames(self, start=0, end=None, reduce=1):
         last = len(self) - 1 if end is None else min(end, len(self) - 1)
         for index in range(start, last + 1):
-            yield index, self.names[index], self.read(index)
+            yield index, self.names[index], self.read(index, reduce)
 
 
 class DatasetClip:

@@ -14,6 +14,10 @@ from .errors import InputError
 IMAGE_EXTENSIONS = frozenset((".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".exr"))
 
 
+_REDUCED_COLOUR = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
+                   8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
 class FrameSource:
     """The frames of a folder of images (sorted by name) or of a video file, in order.
 
@@ -44,14 +48,16 @@ class FrameSource:
     def __len__(self):
         return len(self.names)
 
-    def frames(self, start=0, end=None):
-        """Yield (index, name, BGR uint8 image) for frames start..end inclusive, one at a time."""
+    def frames(self, start=0, end=None, reduce=1):
+        """Yield (index, name, BGR uint8 image) for frames start..end inclusive, one at a time;
+        with `reduce` 2, 4 or 8 at that fraction of the size (image files decode it directly,
+        which is cheaper than a full decode; video frames are resized)."""
         last = len(self) - 1 if end is None else min(end, len(self) - 1)
         if start < 0 or start > last:
             raise InputError(f"frame range {start}..{end} is outside the clip's frames 0..{len(self) - 1}")
         if self._files is not None:
             for index in range(start, last + 1):
-                yield index, self.names[index], self.read(index)
+                yield index, self.names[index], self.read(index, reduce)
             return
         capture = cv2.VideoCapture(str(self.path))
         try:
@@ -62,18 +68,22 @@ class FrameSource:
                     if index == start:
                         raise InputError(f"cannot read frame {index} of the video {self.path}")
                     return  # container frame counts can overstate by a frame or two
+                if reduce > 1:
+                    size = (image.shape[1] // reduce, image.shape[0] // reduce)
+                    image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
                 yield index, self.names[index], image
         finally:
             capture.release()
 
-    def read(self, index):
-        """One frame as a BGR uint8 image; a file that does not decode is an InputError naming it."""
+    def read(self, index, reduce=1):
+        """One frame as a BGR uint8 image (at 1/`reduce` of its size, see `frames`); a file that
+        does not decode is an InputError naming it."""
         if self._files is None:
-            for _, _, image in self.frames(index, index):
+            for _, _, image in self.frames(index, index, reduce):
                 return image
             raise InputError(f"cannot read frame {index} of the video {self.path}")
         path = self._files[index]
-        image = cv2.imread(os.fspath(path), cv2.IMREAD_COLOR)
+        image = cv2.imread(os.fspath(path), _REDUCED_COLOUR[reduce])
         if image is None:
             raise InputError(f"cannot read frame {index}: {path} is not a readable image")
         return image

@@ -48,7 +48,7 @@ class SegmentSettings:
     plate: bool = True              # the clip's background plate adds evidence (camera still or panning)
     plate_threshold: float = 10.0   # Lab distance beyond the plate's colours above which a pixel leans to the subject
     plate_gain: float = 0.75        # log-odds the plate adds at most (the colour ratio spans about -5..5)
-    plate_share: float = 0.7        # used only when this share of the first key mask stands out from it
+    plate_share: float = 0.75       # used only when this share of the first key mask stands out from it
 
     def __post_init__(self):
         if not 0.1 <= self.work_scale <= 1.0:

@@ -54,22 +54,24 @@ def _median(stack):
 class BackgroundPlate:
     """A median plate of the clip at the working scale, and where each frame lies on it."""
 
-    def __init__(self, to_plate, plate, shape):
-        self._from_plate = [np.linalg.inv(m) for m in to_plate]  # per frame: plate px -> frame px
-        self._shape = shape  # the frames' (height, width) at the working scale
+    def __init__(self, to_plate, plate, scale):
+        # per frame: plate px -> the frame's working px (the plate is `scale` times coarser)
+        up = np.diag([scale, scale, 1.0])
+        self._from_plate = [up @ np.linalg.inv(m) for m in to_plate]
         # Each plate pixel's colour range over its neighbourhood: the homography is not exact at
         # the poles' edges, so a pixel matches the plate when its colour lies within the range of
         # the plate's colours near it (per channel; an erosion and a dilation, not a search).
         known = np.isfinite(plate[..., 0])
-        window = np.ones((2 * _MATCH_RADIUS + 1,) * 2, np.uint8)
+        reach = max(int(round(_MATCH_RADIUS / scale)), 1)
+        window = np.ones((2 * reach + 1,) * 2, np.uint8)
         low = cv2.erode(np.where(known[..., None], plate, np.float32(1e4)), window)
         self._low = np.dstack([low, known.astype(np.float32)])  # one warp carries both
         self._high = cv2.dilate(np.where(known[..., None], plate, np.float32(-1e4)), window)
 
     @classmethod
     def from_frames(cls, frames, count, work_shape):
-        """The plate of `count` frames (BGR uint8, in order) at `work_shape`, or None (see
-        PlateBuilder)."""
+        """The plate of `count` frames (BGR uint8, in order) for the working scale `work_shape`,
+        or None (see PlateBuilder)."""
         builder = PlateBuilder(count, work_shape)
         for image in frames:
             if not builder.add(image):
@@ -80,7 +82,7 @@ class BackgroundPlate:
         """Per pixel of frame `index` (BGR uint8 at the working scale, or its `box` (y0, y1, x0,
         x1) only), the Lab distance from its colour to the range of the plate's colours around
         it; NaN where the plate does not know the background."""
-        y0, y1, x0, x1 = box or (0, self._shape[0], 0, self._shape[1])
+        y0, y1, x0, x1 = box or (0, image.shape[0], 0, image.shape[1])
         to_box = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1]]) @ self._from_plate[index]
         warp = dict(dsize=(x1 - x0, y1 - y0), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
         low = cv2.warpPerspective(self._low, to_box, borderValue=(1e4, 1e4, 1e4, 0), **warp)
@@ -121,17 +123,20 @@ class PlateBuilder:
 
     def __init__(self, count, work_shape, max_samples=15):
         self._sampled = set(np.linspace(0, count - 1, min(count, max_samples)).round().astype(int).tolist())
-        self._height, self._width = work_shape
+        # the plate is half the working scale: a background needs less detail than the cut, and
+        # the pass over the clip and the median cost a quarter
+        self._height, self._width = max(work_shape[0] // 2, 8), max(work_shape[1] // 2, 8)
+        self._scale = work_shape[1] / self._width
         self._corners = np.float32([[0, 0], [self._width, 0], [self._width, self._height], [0, self._height]]).reshape(-1, 1, 2)
         self._low, self._high = np.zeros(2), np.array([self._width, self._height], float)
         self._to_first, self._samples, self._previous = [], [], None
 
     def add(self, image):
-        """Take the next frame; False when the clip turns out to have no plate."""
+        """Take the next frame (BGR uint8, any size at least the plate's: `reduce_for` says how
+        small it may be decoded); False when the clip turns out to have no plate."""
         size = (self._width, self._height)
-        # the homography needs only grey levels: a linear resize of the grey frame is several
-        # times cheaper than the area resize the propagation uses, which the samples keep
-        grey = cv2.resize(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), size, interpolation=cv2.INTER_LINEAR)
+        small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
         if self._previous is None:
             self._to_first.append(np.eye(3))
         else:
@@ -146,7 +151,6 @@ class PlateBuilder:
                 return False
         index = len(self._to_first) - 1
         if index in self._sampled:
-            small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
             self._samples.append((index, cv2.cvtColor(small, cv2.COLOR_BGR2LAB)))
         self._previous = grey
         return True
@@ -165,4 +169,9 @@ class PlateBuilder:
             stack[row] = cv2.warpPerspective(lab, to_plate[index], size, flags=cv2.INTER_LINEAR)
             seen = cv2.warpPerspective(inside, to_plate[index], size, flags=cv2.INTER_LINEAR) == 255
             stack[row][~seen] = np.nan
-        return BackgroundPlate(to_plate, _median(stack), (self._height, self._width))
+        return BackgroundPlate(to_plate, _median(stack), self._scale)
+
+    def reduce_for(self, frame_shape):
+        """The largest decode reduction (1 or 2) that keeps frames of `frame_shape` at least
+        the plate's size (4 and 8 decode no faster here)."""
+        return 2 if frame_shape[1] // 2 >= self._width and frame_shape[0] // 2 >= self._height else 1

@@ -126,8 +126,9 @@ def read_plate(source, settings):
     if not settings.plate:
         return None
     try:
-        builder = PlateBuilder(len(source), work_shape_of(source.read(0).shape, settings))
-        for _, _, image in source.frames():
+        frame_shape = source.read(0).shape
+        builder = PlateBuilder(len(source), work_shape_of(frame_shape, settings))
+        for _, _, image in source.frames(reduce=builder.reduce_for(frame_shape)):
             if not builder.add(image):
                 return None
             yield

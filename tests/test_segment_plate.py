@@ -28,22 +28,22 @@ def _plate_and_differences(sequence):
 def test_the_dog_stands_out_from_the_plate_of_a_panning_clip():
     """dog-agility: the camera pans a little as the dog runs through the poles. On every frame
     the dog's pixels differ from the plate (their median Lab distance beyond the plate's colours
-    is 19.7 on the least clear frame, 33.7 typical) while the background around it matches (the
-    ring's median 11.6 at most, 4.6 typical; the setting's threshold is 10)."""
+    is 23.9 on the least clear frame, 38.7 typical) while the background around it matches (the
+    ring's median 15.7 at most, 7.8 typical; the setting's threshold is 10)."""
     inside, around = [], []
     for difference, mask in _plate_and_differences("dog-agility"):
         ring = (cv2.dilate(mask.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0) & ~mask
         inside.append(np.nanmedian(difference[mask]))
         around.append(np.nanmedian(difference[ring]))
     assert len(inside) == 25
-    assert min(inside) > 1.5 * SETTINGS.plate_threshold, inside
-    assert np.median(around) < 0.6 * SETTINGS.plate_threshold and max(around) < 1.5 * SETTINGS.plate_threshold, around
+    assert min(inside) > 2 * SETTINGS.plate_threshold, inside
+    assert np.median(around) < SETTINGS.plate_threshold and max(around) < 2 * SETTINGS.plate_threshold, around
 
 
 def test_a_dog_the_camera_follows_at_walking_pace_is_partly_in_the_plate():
     """dog: the dog walks slowly and the camera follows it, so the median keeps some of it; the
-    share of its first mask standing out (0.60) is below the setting's 0.7 and the plate is not
-    used, while dog-agility's (0.79) is above it."""
+    share of its first mask standing out (0.67) is below the setting's 0.75 and the plate is not
+    used, while dog-agility's (0.85) is above it."""
     shares = {}
     for sequence in ("dog", "dog-agility"):
         difference, mask = next(_plate_and_differences(sequence))
@@ -54,7 +54,7 @@ def test_a_dog_the_camera_follows_at_walking_pace_is_partly_in_the_plate():
 def test_the_plate_brings_back_the_parts_the_key_colours_cannot_tell():
     """dog-agility's white head and chest in front of a green fence, with white poles elsewhere:
     the key frame's colours leave them neutral and the cut lost them at the poles. With the plate
-    the mean J is 0.818 against 0.803 (three seeds: 0.818-0.820 against 0.789-0.803)."""
+    the mean J is 0.815 against 0.803 (three seeds: 0.811-0.815 against 0.789-0.803)."""
     source = FrameSource(frames_dir("dog-agility"))
     keys = {0: truth("dog-agility", source.names[0])}
     means = {}
