@@ -139,7 +139,7 @@ def run_with_strokes(clip, every=20, settings=SegmentSettings()):
     while start < len(source):
         stop = min(start + every, len(source) - 1)
         frames = ((i, image) for i, _, image in source.frames(start, stop))
-        history = [(source.read(i), mask) for i, mask in earlier]  # as the operator's re-run does
+        history = [(i, source.read(i), mask) for i, mask in earlier]  # as the operator's re-run does
         earlier.append((start, key))
         for result in propagate(frames, {start: key}, settings, earlier_keys=history, plate=plate):
             if result.index == stop and stop == start + every:

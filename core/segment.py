@@ -269,6 +269,7 @@ class Propagator:
         self.settings = settings
         self._plate = plate
         self._plate_trusted = None  # decided on the first key frame
+        self._earlier = []          # earlier key frames waiting to be learned: (index, small, mask)
         self.frame_shape = tuple(frame_shape[:2])
         self.work_shape = work_shape_of(self.frame_shape, settings)
         self._warper = MaskWarper(self.work_shape, settings.flow_preset)
@@ -305,11 +306,13 @@ class Propagator:
             got = "nothing" if image is None else f"{image.shape[1]}x{image.shape[0]}"
             raise InputError(f"frame {index} is {got}, expected {self.frame_shape[1]}x{self.frame_shape[0]}")
 
-    def learn_colours(self, image, mask):
-        """Add an artist-checked frame from elsewhere in the clip to the colour models only."""
+    def learn_colours(self, index, image, mask):
+        """Add an artist-checked frame from elsewhere in the clip to the colour models only. It
+        is learned with the next key frame, once that has said whether the plate is trusted, so
+        every key's samples carry the plate's evidence alike."""
         self._check_frame("of an earlier key", image)
         mask = check_key_mask(mask, self.frame_shape, "the mask of an earlier key frame")
-        self._colour.learn(self._small(image), self._small(mask.astype(np.float32)) > 0.5)
+        self._earlier.append((index, self._small(image), self._small(mask.astype(np.float32)) > 0.5))
 
     def key(self, index, image, mask, excluded=None):
         """An artist-checked frame: its mask is taken as is and teaches the colour model."""
@@ -317,7 +320,11 @@ class Propagator:
         mask = check_key_mask(mask, self.frame_shape, f"the mask of key frame {index}")
         small = self._small(image)
         small_mask = self._small(mask.astype(np.float32))
-        self._colour.learn(small, small_mask > 0.5, self._odds(index, small, small_mask > 0.5))
+        odds = self._odds(index, small, small_mask > 0.5)  # the first key decides the plate's trust
+        for earlier_index, earlier_small, earlier_mask in self._earlier:
+            self._colour.learn(earlier_small, earlier_mask, self._odds(earlier_index, earlier_small))
+        self._earlier = []
+        self._colour.learn(small, small_mask > 0.5, odds)
         self._grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
         self._mask = small_mask
         self._key_area = float((small_mask > 0.5).sum())
@@ -387,7 +394,7 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
 
     `keys` maps frame index -> artist-checked mask; the first frame must be one. `excluded`
     maps key frame index -> a region left out of the translation mask (the tail), carried along
-    with the subject. `earlier_keys` are (image, mask) pairs of key frames before the first,
+    with the subject. `earlier_keys` are (index, image, mask) of key frames before the first,
     learned into the colour models (a re-run from a correction keeps what the artist checked
     before it). With `until_next_key` the run stops before the next key frame after the
     first (re-propagating a correction leaves the frames from the next correction on alone).
@@ -403,8 +410,8 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
             if image is None or np.asarray(image).ndim != 3:
                 raise InputError(f"frame {index} is not a colour image")
             propagator = Propagator(image.shape, settings, plate if settings.plate else None)
-            for earlier_image, earlier_mask in earlier_keys:
-                propagator.learn_colours(earlier_image, earlier_mask)
+            for earlier_index, earlier_image, earlier_mask in earlier_keys:
+                propagator.learn_colours(earlier_index, earlier_image, earlier_mask)
         elif until_next_key and index in keys:
             return
         if index in keys:

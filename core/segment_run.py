@@ -51,7 +51,7 @@ class SegmentRun:
 
         def results(plate):
             frames = ((index, image) for index, _, image in source.frames(self.start, self.end))
-            earlier = ((source.read(index), mask) for index, mask in earlier_keys)
+            earlier = ((index, source.read(index), mask) for index, mask in earlier_keys)
             return propagate(frames, keys, settings, excluded=excluded, until_next_key=until_next_key,
                              earlier_keys=earlier, plate=plate)
         self._propagation = results

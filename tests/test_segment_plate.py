@@ -7,7 +7,8 @@ import numpy as np
 from contour_mocap.core.frames import FrameSource
 from contour_mocap.core.segment import SegmentSettings, propagate, work_shape_of
 from contour_mocap.core.segment_plate import BackgroundPlate, standing_out
-from contour_mocap.core.segment_run import clip_plate
+from contour_mocap.core.segment_cache import MaskCache
+from contour_mocap.core.segment_run import SegmentRun, clip_plate
 
 from test_segment import frames_dir, jaccard, truth
 
@@ -74,3 +75,28 @@ def test_frames_without_one_background_motion_have_no_plate():
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 256, (96, 128, 3), dtype=np.uint8) for _ in range(4)]
     assert BackgroundPlate.from_frames(iter(frames), len(frames), (48, 64)) is None
+
+
+def test_a_run_reads_the_background_first_and_counts_it_in_its_progress(tmp_path):
+    """SegmentRun (the operator's and the command's loop) reads every frame of the clip for the
+    plate, one per step, before segmenting; its progress counts both passes."""
+    source = FrameSource(frames_dir("dog-agility"))
+    run = SegmentRun(source, MaskCache(tmp_path), {0: truth("dog-agility", source.names[0])}, 0, 5)
+    phases = []
+    while run.step():
+        phases.append((run.reading_background, run.progress))
+    summary = run.finish()
+    assert [reading for reading, _ in phases] == [True] * len(source) + [False] * 6
+    assert [progress for _, progress in phases] == list(range(1, len(source) + 7))
+    assert run.progress == run.progress_total == len(source) + 6
+    assert summary["frames"] == 6 and len(list(tmp_path.glob("*.png"))) == 6
+
+
+def test_frames_decoded_at_half_size_match_the_full_decode_halved():
+    """The plate's pass decodes frames at half size (cheaper for JPEG); they are the full frame
+    halved to within a few levels."""
+    source = FrameSource(frames_dir("dog"))
+    half, full = source.read(0, reduce=2), source.read(0)
+    assert half.shape == (full.shape[0] // 2, full.shape[1] // 2, 3)
+    halved = cv2.resize(full, half.shape[1::-1], interpolation=cv2.INTER_AREA)
+    assert np.abs(half.astype(int) - halved).mean() < 3
