@@ -17,8 +17,10 @@ Hard constraints: locked bones are no freedoms at all; a step that breaks a join
 halved for the offending bones until it holds (or dropped, and the bone held for the rest of
 the solve). Legs of a left/right pair that overlap in the image are re-fitted from the swapped
 hypothesis (their joint angles exchanged) and the better fit is kept; how close the two came
-lowers the frame's confidence. A subject region the model leaves uncovered (a leg stepping out
-while the model's leg stayed with its partner) is offered to the nearest pair's legs: each is
+lowers the frame's confidence; when it was close, the losing labelling is tracked alongside for
+a few frames (a two-hypothesis beam) and takes over if it fits them better. A subject region
+the model leaves uncovered (a leg stepping out while the model's leg stayed with its partner)
+is offered to the nearest pair's legs: each is
 turned into it and refitted, kept when it fits better. A leg without outline points (hidden)
 while its partner has some is held towards the partner's joint angles. The whole body also turns in the plane about
 the root (tilt, about subject z: sitting up, rearing) when the rig's root bone carries no skin
@@ -33,7 +35,7 @@ result with .basis, .fit_score, .component_valid, .state, plus .confidence and .
 The fit runs at `scale` of the image resolution (the fields and outlines are small there).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -89,6 +91,8 @@ class SilhouetteTrackerSettings:
     swap_lower: bool = True             # also swap only the bones below each leg's top (the legs crossed below it)
     reach_share: float = 0.01           # an uncovered subject region of this share of the mask re-seeds a leg into it (0: off)
     reach_erode_px: int = 1             # slivers this thin along the outline are not regions
+    beam_frames: int = 4                # a close swap test's runner-up is tracked alongside for this many frames (0: off)
+    beam_share: float = 0.2             # ... when its data cost came within this share of the winner's
     min_confidence: float = 0.5         # frames below are flagged
 
     def __post_init__(self):
@@ -105,6 +109,7 @@ class SilhouetteState:
     basis: np.ndarray
     velocity: np.ndarray      # (N,) last frame's increment in the freedoms' layout
     side_on: np.ndarray = None  # (3, 3) the root's world rotation when the body stood side-on in the plane
+    beam: tuple = None        # (state of the other labelling, its summed cost, this track's, frames since the branch)
 
 
 @dataclass
@@ -119,10 +124,14 @@ class SilhouetteResult:
     swapped: tuple = ()            # leg pairs whose swapped hypothesis won
     velocity: np.ndarray = None
     side_on: np.ndarray = None
+    cost: float = 0.0              # the fit's data cost
+    beam: tuple = None             # see SilhouetteState.beam
+    runner_up: tuple = None        # (state, data cost) of the swap test's closest losing labelling, within beam_share
+    switched: bool = False         # the beam's other labelling took over on this frame
 
     @property
     def state(self):
-        return SilhouetteState(self.basis, self.velocity, self.side_on)
+        return SilhouetteState(self.basis, self.velocity, self.side_on, self.beam)
 
 
 def freedoms_of(model, settings):
@@ -733,6 +742,39 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     pins: core.fit.Pin records, bone ends the artist placed at pixels on this frame (soft).
     """
     settings = _own(settings)
+    result = _track_one(model, previous, mask, P, subject_frame, settings, pins)
+    if settings.beam_frames > 0:
+        result = _beam_step(model, previous, result, mask, P, subject_frame, settings, pins)
+    return result
+
+
+def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins):
+    """A two-hypothesis beam over leg labellings. Where legs cross, one frame's silhouette barely
+    tells the labellings apart, and the swap test commits to one; over the next frames, each
+    labelling tracked with its own motion, the wrong one fits worse. So the runner-up of a close
+    swap test is tracked alongside (without swap tests of its own) for up to `beam_frames`
+    frames, and takes over when its data cost summed since the branch is `swap_margin` lower
+    than this track's. Frames already returned keep their poses."""
+    beam = getattr(previous, "beam", None)
+    if beam is not None:
+        other_state, other_sum, own_sum, age = beam
+        alone = replace(settings, beam_frames=0, swap_test=False)
+        other = _track_one(model, other_state, mask, P, subject_frame, alone, pins)
+        other_sum, own_sum, age = other_sum + other.cost, own_sum + result.cost, age + 1
+        result.counts["beam_frames"] = 1
+        if other_sum < own_sum * (1 - settings.swap_margin):
+            other.counts.update(result.counts, beam_switched=1)
+            other.switched = True
+            return other
+        result.beam = (other.state, other_sum, own_sum, age) if age < settings.beam_frames else None
+    elif result.runner_up is not None:
+        state, cost = result.runner_up
+        result.beam = (state, cost, result.cost, 0)
+    return result
+
+
+def _track_one(model, previous, mask, P, subject_frame, settings, pins):
+    """One frame of one track (each of the beam's tracks takes one)."""
     basis = np.array(previous.basis, np.float64)
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     side_on = getattr(previous, "side_on", None)
@@ -753,7 +795,7 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
             prediction = prediction + jump
     best, total = fit.solve(start_basis, start_world, settings.iterations)
     motion = prediction + total
-    swapped, ambiguity = [], 0.0
+    swapped, ambiguity, runner_up = [], 0.0, None
     if settings.swap_test:
         for pair in LEG_PAIRS:
             if not legs_overlap(fit, best.world, pair):
@@ -767,10 +809,18 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
                 other, other_total = fit.refit(reference, delta)
                 base = max(reference.cost, 1e-12)
                 closeness = 1.0 - min(abs(other.cost - reference.cost) / (settings.swap_margin * base), 1.0)
+                other_motion = _swap_velocity(model, fit.freedoms, reference_motion, pair, skip) + other_total
                 if other.cost < best.cost * (1 - settings.swap_margin):
+                    loser = (best, motion)
                     best = fit.with_outline(other)
-                    motion = _swap_velocity(model, fit.freedoms, reference_motion, pair, skip) + other_total
+                    motion = other_motion
                     swapped = [p for p in swapped if p != pair] + [pair]
+                else:
+                    loser = (other, other_motion)
+                gap = loser[0].cost - best.cost
+                if settings.beam_frames > 0 and gap <= settings.beam_share * best.cost:
+                    if runner_up is None or gap < runner_up[0]:
+                        runner_up = (gap, loser[0].basis.copy(), loser[1])
                 ambiguity = max(ambiguity, closeness)
     if fit.freedoms.yaw and fit.freedoms.translate and best.iou(fit) < settings.turn_test_iou:
         best, motion = _turned_round(fit, best, motion)
@@ -780,5 +830,8 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     iou = best.iou(fit)
     confidence = _confidence(iou, best.mean_residual(), ambiguity, settings)
     counts = dict(fit.counts)
+    if runner_up is not None:       # its gap taken over this track's final cost
+        runner_up = (SilhouetteState(runner_up[1], runner_up[2], side_on), best.cost + runner_up[0])
     return SilhouetteResult(best.basis.copy(), errors, iou, valid, counts, confidence,
-                            confidence < settings.min_confidence, tuple(swapped), motion, side_on)
+                            confidence < settings.min_confidence, tuple(swapped), motion, side_on,
+                            best.cost, None, runner_up)

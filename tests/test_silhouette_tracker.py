@@ -418,3 +418,54 @@ def test_a_hinge_bends_when_the_plane_is_a_little_off_the_rigs(blender):
     free = skeleton.free_axes[knee]
     assert free.sum() == 1 and np.all(angles[~free] == 0.0)
     assert abs(angles[free][0] + 0.6 * np.cos(np.radians(10.0))) < 0.02
+
+
+def test_the_beam_hands_over_to_the_labelling_that_fits_the_next_frames(gallop):
+    """The beam's two tracks from frame 0: the true pose, and the true pose with both leg pairs
+    swapped (the labelling a wrong swap test leaves). Whichever the main track holds, the
+    swapped one fits the following frames worse, so the beam ends on the true labelling: it
+    hands over when the main track holds the swapped one and keeps the true one otherwise.
+    Swap tests are off to isolate the beam (they would re-offer the other labelling too)."""
+    from contour_mocap.core.components import LEFT_FORELEG, LEFT_HIND_LEG, RIGHT_FORELEG, RIGHT_HIND_LEG
+    from contour_mocap.core.fit import joints_of
+
+    model, bases, projections, masks = gallop
+    settings = silhouette_tracker.SilhouetteTrackerSettings(swap_test=False, beam_frames=4)
+    fit = silhouette_tracker._FrameFit(model, masks[0], projections[0], SUBJECT, settings)
+    world = fit.world_of(bases[0])
+    swapped, swapped_world = bases[0], world
+    for pair in silhouette_tracker.LEG_PAIRS:
+        delta = silhouette_tracker.swapped_increment(model, swapped_world, fit.freedoms, fit.plane_axes, pair)
+        swapped, swapped_world = silhouette_tracker.apply_increment(model, swapped, swapped_world, fit.freedoms,
+                                                                    delta, fit.plane_axes)
+    legs = np.flatnonzero(np.isin(model.components, [LEFT_FORELEG, RIGHT_FORELEG, LEFT_HIND_LEG, RIGHT_HIND_LEG]))
+    side_on = silhouette_tracker.root_rotation(model, world)
+    still = np.zeros(fit.freedoms.size)
+    errors, handed = {}, {}
+    for name, main, other in (("swapped held", swapped, bases[0]), ("true held", bases[0], swapped)):
+        state = silhouette_tracker.SilhouetteState(
+            main, still, side_on, (silhouette_tracker.SilhouetteState(other, still, side_on), 0.0, 0.0, 0))
+        frame_errors, switched = [], []
+        for frame in range(1, 5):
+            result = silhouette_tracker.track_frame(model, state, masks[frame], projections[frame], SUBJECT, settings)
+            state = result.state
+            switched.append(result.switched)
+            tracked = joints_of(model, fit.world_of(result.basis), projections[frame])[1][legs]
+            truth = joints_of(model, fit.world_of(bases[frame]), projections[frame])[1][legs]
+            frame_errors.append(float(np.linalg.norm(tracked - truth, axis=1).mean()))
+        errors[name], handed[name] = np.round(frame_errors, 1), switched
+    alone = silhouette_tracker.SilhouetteTrackerSettings(swap_test=False, beam_frames=0)
+    state, frame_errors = silhouette_tracker.SilhouetteState(swapped, still, side_on), []
+    for frame in range(1, 5):
+        result = silhouette_tracker.track_frame(model, state, masks[frame], projections[frame], SUBJECT, alone)
+        state = result.state
+        tracked = joints_of(model, fit.world_of(result.basis), projections[frame])[1][legs]
+        truth = joints_of(model, fit.world_of(bases[frame]), projections[frame])[1][legs]
+        frame_errors.append(float(np.linalg.norm(tracked - truth, axis=1).mean()))
+    errors["swapped, no beam"] = np.round(frame_errors, 1)
+    print("mean leg joint error (px) per frame:", errors, "handed over:", handed)
+    # measured: swapped held 2.6 5.4 6.9 3.8 (handed over on frame 1), true held the same;
+    # the swapped labelling tracked alone 11.8 16.9 21.8 17.2
+    assert any(handed["swapped held"]) and not any(handed["true held"])
+    assert errors["swapped held"][-1] < 6.0 and errors["true held"][-1] < 6.0
+    assert errors["swapped, no beam"][-1] > 2 * errors["swapped held"][-1]
