@@ -91,6 +91,7 @@ class SilhouetteTrackerSettings:
     swap_lower: bool = True             # also swap only the bones below each leg's top (the legs crossed below it)
     reach_share: float = 0.01           # an uncovered subject region of this share of the mask re-seeds a leg into it (0: off)
     reach_erode_px: int = 1             # slivers this thin along the outline are not regions
+    reach_iterations: int = 8           # refit steps of a leg turned into an uncovered region (its knee and hock need them)
     beam_frames: int = 4                # a close swap test's runner-up is tracked alongside for this many frames (0: off)
     beam_share: float = 0.2             # ... when its data cost came within this share of the winner's
     min_confidence: float = 0.5         # frames below are flagged
@@ -418,13 +419,14 @@ class _FrameFit:
         trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, axes, rotated)
         return trial_basis, trial_world, delta
 
-    def refit(self, reference, delta):
+    def refit(self, reference, delta, iterations=None):
         """A hypothesis: `delta` applied to the linearization `reference` within the joint limits,
-        refitted for `swap_iterations` on its own outline. Returns it and its total increment
-        (the applied step not included: a hypothesis's jump is not carried on as motion)."""
+        refitted for `iterations` steps (default `swap_iterations`) on its own outline. Returns it
+        and its total increment (the applied step not included: a hypothesis's jump is not
+        carried on as motion)."""
         basis, world, _ = self.step_with_limits(reference.basis, reference.world, delta,
                                                 LimitTest(self.model, reference.basis))
-        return self.solve(basis, world, self.settings.swap_iterations, final_outline=False)
+        return self.solve(basis, world, iterations or self.settings.swap_iterations, final_outline=False)
 
     def with_outline(self, linearization):
         """The linearization with a fresh outline (its silhouette), re-extracted if it has none."""
@@ -702,7 +704,7 @@ def _reach_uncovered(fit, best, motion):
         delta = reach_increment(fit, reference.world, leg, pixel)
         if not delta.any():
             continue
-        other, other_total = fit.refit(reference, delta)
+        other, other_total = fit.refit(reference, delta, settings.reach_iterations)
         if other.cost < best.cost * (1 - settings.swap_margin):
             best = fit.with_outline(other)
             motion = reference_motion + other_total

@@ -261,7 +261,7 @@ def test_a_leg_left_behind_is_reseeded_into_the_uncovered_subject(gallop):
             errors[frame, share] = float(np.linalg.norm(
                 joints_of(model, fit.world_of(result.basis), projections[frame])[1][paw] - truth))
     print("turned-back foreleg's paw error (px) per (frame, reach_share):", {k: round(v, 1) for k, v in errors.items()})
-    # measured: frame 1 13.7 without, 3.2 with; frame 3 47.0 without, 1.5 with
+    # measured: frame 1 13.7 without, 3.2 with; frame 3 47.0 without, 2.4 with (1.5 with two refit steps)
     for frame in (1, 3):
         assert errors[frame, 0.01] < 6.0 and errors[frame, 0.0] > 2 * errors[frame, 0.01]
 
@@ -464,8 +464,42 @@ def test_the_beam_hands_over_to_the_labelling_that_fits_the_next_frames(gallop):
         frame_errors.append(float(np.linalg.norm(tracked - truth, axis=1).mean()))
     errors["swapped, no beam"] = np.round(frame_errors, 1)
     print("mean leg joint error (px) per frame:", errors, "handed over:", handed)
-    # measured: swapped held 2.6 5.4 6.9 3.8 (handed over on frame 1), true held the same;
-    # the swapped labelling tracked alone 11.8 16.9 21.8 17.2
+    # measured: swapped held 2.6 5.4 6.6 3.7 (handed over on frame 1), true held the same;
+    # the swapped labelling tracked alone 11.8 16.9 23.0 16.6
     assert any(handed["swapped held"]) and not any(handed["true held"])
     assert errors["swapped held"][-1] < 6.0 and errors["true held"][-1] < 6.0
     assert errors["swapped, no beam"][-1] > 2 * errors["swapped held"][-1]
+
+
+def test_a_leg_reached_into_the_uncovered_subject_is_refitted_far_enough(gallop):
+    """Frame 5, a foreleg turned forward by 40 degrees at its shoulder: the reach test turns it
+    back into the uncovered region, but a whole-leg turn leaves the elbow and paw bent wrong,
+    and two refit steps do not undo that (the hypothesis keeps the paw 29-30 px off); eight
+    (`reach_iterations`, the default) do. Body axes and the beam off to isolate the reach."""
+    from contour_mocap.core.components import LEFT_FORELEG, RIGHT_FORELEG
+    from contour_mocap.core.fit import joints_of
+
+    model, bases, projections, masks = gallop
+    frame, errors = 5, {}
+    fit = silhouette_tracker._FrameFit(model, masks[frame], projections[frame], SUBJECT,
+                                       silhouette_tracker.SilhouetteTrackerSettings())
+    world = fit.world_of(bases[frame - 1])
+    for leg in (LEFT_FORELEG, RIGHT_FORELEG):
+        paw = int(max(np.flatnonzero(model.components == leg), key=lambda b: model.depth[b]))
+        rows = np.flatnonzero((model.components[fit.freedoms.bones] == leg) & (fit.freedoms.axes == 2))
+        delta = np.zeros(fit.freedoms.size)
+        delta[rows[np.argmin(model.depth[fit.freedoms.bones[rows]])]] = np.radians(40)
+        basis, _ = silhouette_tracker.apply_increment(model, bases[frame - 1], world, fit.freedoms, delta, fit.plane_axes)
+        truth = joints_of(model, fit.world_of(bases[frame]), projections[frame])[1][paw]
+        for steps in (2, 8):
+            settings = silhouette_tracker.SilhouetteTrackerSettings(reach_iterations=steps, turn_with_body=False,
+                                                                    beam_frames=0)
+            result = silhouette_tracker.track_frame(model, silhouette_tracker.SilhouetteState(basis, None),
+                                                    masks[frame], projections[frame], SUBJECT, settings)
+            assert result.counts.get("reached", 0) >= 1
+            errors[leg, steps] = float(np.linalg.norm(
+                joints_of(model, fit.world_of(result.basis), projections[frame])[1][paw] - truth))
+    print("paw error (px) per (leg, reach_iterations):", {k: round(v, 1) for k, v in errors.items()})
+    # measured: left foreleg 30.2 with 2 steps, 2.1 with 8; right 29.3 and 2.3
+    for leg in (LEFT_FORELEG, RIGHT_FORELEG):
+        assert errors[leg, 8] < 5.0 and errors[leg, 2] > 4 * errors[leg, 8]
