@@ -6,7 +6,8 @@ The subject is the default dog's silhouette (the tracker's own reference model, 
 core.fit.silhouette_of from a side camera) walking back and forth over a textured background, with
 a bob and a slight change of scale, written with cv2.VideoWriter (mp4v: a few MB per thousand
 frames) into a temporary folder, which is deleted afterwards. Segmentation (core SegmentRun, as the
-operator and the command drive it) starts from the true mask of frame 0 and writes its PNG cache;
+operator and the command drive it) starts from the true mask of frame 0 and writes its PNG cache
+(its first pass, reading the clip for the background plate, is timed apart from the frames);
 the tracker (core TrackRun, masks read back from that cache) runs on a stretch at the start and
 one at the end, since it takes far longer per frame than segmentation.
 
@@ -135,6 +136,11 @@ def run(frames=10000, track_frames=150, size=SIZE, folder=None, log=print):
         source = FrameSource(video)
         cache = MaskCache(folder / "masks")
         run_ = SegmentRun(source, cache, {0: first}, 0, len(source) - 1, SegmentSettings())
+        began = time.perf_counter()
+        while run_.reading_background:  # the first pass: the clip's background plate
+            run_.step()
+        background_seconds = time.perf_counter() - began
+        log(f"read the background of {run_.background_read} frames in {background_seconds:.1f} s")
         times, rss = [], {}
         every = max(len(source) // 10, 1)
         while True:
@@ -148,7 +154,8 @@ def run(frames=10000, track_frames=150, size=SIZE, folder=None, log=print):
         run_.finish()
         n = min(1000, max(len(times) // 4, 1))
         figures = {"frames": frames, "size": [width, height], "segment": {**stretch(times, n), "stretch": n,
-                   "mean_ms": round(1000 * float(np.mean(times)), 1), "rss_mb": rss, "flagged": len(run_.flagged)}}
+                   "mean_ms": round(1000 * float(np.mean(times)), 1), "rss_mb": rss, "flagged": len(run_.flagged),
+                   "background_seconds": round(background_seconds, 1)}}
         log(f"segment: {json.dumps(figures['segment'])}")
 
         if track_frames:

@@ -74,15 +74,15 @@ class SegmentRun:
         return self.background_frames + self.total
 
     def step(self):
-        """Read one frame for the plate, or segment one more; False once the range (or the
-        stretch to the next key) is done."""
+        """Read one frame for the plate (or, once read, make the plate), or segment one more
+        frame; False once the range (or the stretch to the next key) is done."""
         if self._results is None:
             try:
                 next(self._reading)
                 self.background_read += 1
-                return True
             except StopIteration as end:
                 self._results = self._propagation(end.value)
+            return True
         try:
             result = next(self._results, None)
             if result is None:

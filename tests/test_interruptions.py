@@ -84,7 +84,7 @@ def test_segment_esc_keeps_finished_masks(project):
         png.unlink()
     driver = _SegmentDriver()
     assert driver._prepare(bpy.context)
-    for _ in range(4):
+    while driver._run.done < 4:  # the first steps read the clip's background
         assert driver._step(bpy.context)
     assert driver._finish(bpy.context, stopped=True) == {"FINISHED"}
     assert "(stopped)" in driver.reports[-1][1]

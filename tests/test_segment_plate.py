@@ -79,15 +79,16 @@ def test_frames_without_one_background_motion_have_no_plate():
 
 def test_a_run_reads_the_background_first_and_counts_it_in_its_progress(tmp_path):
     """SegmentRun (the operator's and the command's loop) reads every frame of the clip for the
-    plate, one per step, before segmenting; its progress counts both passes."""
+    plate, one per step, makes the plate in one more, then segments; its progress counts both
+    passes."""
     source = FrameSource(frames_dir("dog-agility"))
     run = SegmentRun(source, MaskCache(tmp_path), {0: truth("dog-agility", source.names[0])}, 0, 5)
     phases = []
     while run.step():
         phases.append((run.reading_background, run.progress))
     summary = run.finish()
-    assert [reading for reading, _ in phases] == [True] * len(source) + [False] * 6
-    assert [progress for _, progress in phases] == list(range(1, len(source) + 7))
+    assert [reading for reading, _ in phases] == [True] * len(source) + [False] * 7
+    assert [progress for _, progress in phases] == list(range(1, len(source) + 1)) + list(range(len(source), len(source) + 7))
     assert run.progress == run.progress_total == len(source) + 6
     assert summary["frames"] == 6 and len(list(tmp_path.glob("*.png"))) == 6
 
