@@ -75,26 +75,31 @@ def _solved_camera(context, dataset):
 
 
 def mask_datablock(mask, size, name="Subject"):
-    """A Blender Mask datablock outlining a bool array's largest region (vector handles)."""
+    """A Blender Mask datablock outlining every region of a bool array, one spline each (vector
+    handles): a pole in front of the animal splits its mask, and the artist outlines each part
+    (dog-agility's first mask is three pieces, the largest two thirds of the dog)."""
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    contours = [c for c in contours if len(c) >= 3]
     if not contours:
         raise InputError("the first frame's mask is empty")
-    outline = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(np.float64)
     width, height = size
-    normalized = np.column_stack([(outline[:, 0] + 0.5) / width, 1.0 - (outline[:, 1] + 0.5) / height])
-    if width > height:   # Blender squeezes mask y by the frame's aspect
-        normalized[:, 1] = (normalized[:, 1] - 0.5) * height / width + 0.5
-    elif height > width:
-        normalized[:, 0] = (normalized[:, 0] - 0.5) * width / height + 0.5
     datablock = bpy.data.masks.new(name)
-    spline = datablock.layers.new(name="Subject").splines.new()
-    spline.use_cyclic = True
-    spline.points.add(len(normalized) - 1)
-    for point, co in zip(spline.points, normalized):
-        point.handle_type = "VECTOR"
-        point.co = co
-        point.handle_left = co
-        point.handle_right = co
+    layer = datablock.layers.new(name="Subject")
+    for contour in contours:
+        outline = contour.reshape(-1, 2).astype(np.float64)
+        normalized = np.column_stack([(outline[:, 0] + 0.5) / width, 1.0 - (outline[:, 1] + 0.5) / height])
+        if width > height:   # Blender squeezes mask y by the frame's aspect
+            normalized[:, 1] = (normalized[:, 1] - 0.5) * height / width + 0.5
+        elif height > width:
+            normalized[:, 0] = (normalized[:, 0] - 0.5) * width / height + 0.5
+        spline = layer.splines.new()
+        spline.use_cyclic = True
+        spline.points.add(len(normalized) - 1)
+        for point, co in zip(spline.points, normalized):
+            point.handle_type = "VECTOR"
+            point.co = co
+            point.handle_left = co
+            point.handle_right = co
     return datablock
 
 
