@@ -52,7 +52,7 @@ def _median(stack):
 
 
 class BackgroundPlate:
-    """A median plate of the clip at the working scale, and where each frame lies on it."""
+    """A median plate of the clip at half the working scale, and where each frame lies on it."""
 
     def __init__(self, to_plate, plate, scale):
         # per frame: plate px -> the frame's working px (the plate is `scale` times coarser)
