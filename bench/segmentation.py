@@ -32,7 +32,7 @@ import dataclasses
 import numpy as np
 
 from contour_mocap.bench.datasets.contract import Dataset
-from contour_mocap.core.frames import FrameSource
+from contour_mocap.core.frames import FrameSource, reduced
 from contour_mocap.core.segment import SegmentSettings, propagate
 from contour_mocap.core.segment_init import correct_mask
 from contour_mocap.core.segment_run import clip_plate
@@ -63,10 +63,7 @@ class DatasetFrames:
         return len(self.names)
 
     def read(self, index, reduce=1):
-        image = self.dataset.read_image(self.dataset.initial_frame + index)
-        if reduce > 1:
-            image = cv2.resize(image, (image.shape[1] // reduce, image.shape[0] // reduce), interpolation=cv2.INTER_AREA)
-        return image
+        return reduced(self.dataset.read_image(self.dataset.initial_frame + index), reduce)
 
     def frames(self, start=0, end=None, reduce=1):
         last = len(self) - 1 if end is None else min(end, len(self) - 1)

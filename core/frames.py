@@ -18,6 +18,13 @@ _REDUCED_COLOUR = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IM
                    8: cv2.IMREAD_REDUCED_COLOR_8}
 
 
+def reduced(image, reduce):
+    """The image at 1/`reduce` of its size (area-averaged), as a reduced JPEG decode gives it."""
+    if reduce == 1:
+        return image
+    return cv2.resize(image, (image.shape[1] // reduce, image.shape[0] // reduce), interpolation=cv2.INTER_AREA)
+
+
 class FrameSource:
     """The frames of a folder of images (sorted by name) or of a video file, in order.
 
@@ -68,10 +75,7 @@ class FrameSource:
                     if index == start:
                         raise InputError(f"cannot read frame {index} of the video {self.path}")
                     return  # container frame counts can overstate by a frame or two
-                if reduce > 1:
-                    size = (image.shape[1] // reduce, image.shape[0] // reduce)
-                    image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-                yield index, self.names[index], image
+                yield index, self.names[index], reduced(image, reduce)
         finally:
             capture.release()
 
