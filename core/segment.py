@@ -409,7 +409,7 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
                 raise InputError(f"the first frame to segment ({index}) has no mask to start from")
             if image is None or np.asarray(image).ndim != 3:
                 raise InputError(f"frame {index} is not a colour image")
-            propagator = Propagator(image.shape, settings, plate if settings.plate else None)
+            propagator = Propagator(image.shape, settings, plate)
             for earlier_index, earlier_image, earlier_mask in earlier_keys:
                 propagator.learn_colours(earlier_index, earlier_image, earlier_mask)
         elif until_next_key and index in keys:
