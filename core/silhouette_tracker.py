@@ -163,13 +163,18 @@ def _matrix(value):
     return np.asarray(matrix, np.float64)
 
 
+def _huber_cost(r, k):
+    """Huber cost (scale k) of residuals r."""
+    a = np.abs(r)
+    return float(np.where(a <= k, 0.5 * r * r, k * (a - 0.5 * k)).sum())
+
+
 def _huber_normal_equations(r, rows, k):
-    """Huber cost (scale k) of residuals r and its Gauss-Newton normal equations (H, g) for
-    their derivative rows, the weights fixed at the current residuals (IRLS)."""
+    """Gauss-Newton normal equations (H, g) of the Huber cost of residuals r for their
+    derivative rows, the weights fixed at the current residuals (IRLS)."""
     a = np.abs(r)
     w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
-    cost = float(np.where(a <= k, 0.5 * r * r, k * (a - 0.5 * k)).sum())
-    return cost, (rows.T * w) @ rows, (rows.T * w) @ r
+    return (rows.T * w) @ rows, (rows.T * w) @ r
 
 
 class _OutlinePoints:
@@ -190,7 +195,10 @@ class _OutlinePoints:
 
 
 class _Linearization:
-    """Residuals and normal equations of the data term at one pose."""
+    """Residuals and normal equations of the data term at one pose. The normal equations (and
+    the Jacobian under them) are made when first asked for: a rejected trial step, a solve's
+    last step and a hypothesis's final outline need only the cost, and they are half the
+    evaluations."""
 
     def __init__(self, fit, basis, world, outline_of=None):
         """outline_of: an earlier linearization whose outline points (mesh edge and position on
@@ -221,13 +229,13 @@ class _Linearization:
         points = moved * outline.coefficients[:, :, None]
         position = points.sum(axis=1)
         self.xy, _ = project(fit.P, position)
-        self.jacobian = outline.skinned.jacobian(world, fit.axes_at(world), points, fit.P, position)
+        self._fit, self._points, self._position = fit, points, position
+        self._normal_equations = None
         self._residuals(fit)
 
     def _residuals(self, fit):
         settings = fit.settings
-        sdf, grad = fit.field.sample(self.xy)
-        rows_m = np.einsum("nk,nkp->np", grad, self.jacobian)               # (n, N)
+        sdf, self._grad = fit.field.sample(self.xy)
         r_m = sdf.astype(np.float64)
         use_m = self.tracked & (np.abs(r_m) <= settings.outlier_px)
         outline = fit.field.outline
@@ -237,22 +245,49 @@ class _Linearization:
             offset = self.xy[nearest] - outline                                # (m, 2)
             r_s = np.linalg.norm(offset, axis=1)
             use_s = self.tracked[nearest] & (r_s <= settings.outlier_px)
-            direction = offset / np.maximum(r_s, 1e-9)[:, None]
-            rows_s = np.einsum("mk,mkp->mp", direction, self.jacobian[nearest])
+            self._direction = offset / np.maximum(r_s, 1e-9)[:, None]
         else:
-            r_s, use_s, rows_s, nearest = np.zeros(0), np.zeros(0, bool), np.zeros((0, fit.freedoms.size)), np.zeros(0, int)
+            r_s, use_s, nearest = np.zeros(0), np.zeros(0, bool), np.zeros(0, int)
+            self._direction = np.zeros((0, 2))
         self.r_m, self.use_m, self.r_s, self.use_s, self.nearest = r_m, use_m, r_s, use_s, nearest
         n_m, n_s = max(np.count_nonzero(use_m), 1), max(np.count_nonzero(use_s), 1)
-        terms = [(r_m[use_m], rows_m[use_m], 1.0 / n_m), (r_s[use_s], rows_s[use_s], settings.subject_weight / n_s)]
-        if fit.pins is not None:
-            r_p, rows_p = self._pin_residuals(fit)
-            terms.append((r_p, rows_p, settings.pin_weight / max(len(r_p), 1)))
-        cost, H, g = 0.0, 0.0, 0.0
-        for r, rows, weight in terms:
-            term_cost, term_H, term_g = _huber_normal_equations(r, rows, settings.robust_px)
-            cost, H, g = cost + weight * term_cost, H + weight * term_H, g + weight * term_g
-        self.cost, self.H, self.g = cost, H, g
+        self._weights = [1.0 / n_m, settings.subject_weight / n_s]
+        self._pins = self._pin_residuals(fit) if fit.pins is not None else None
+        residuals = [r_m[use_m], r_s[use_s]]
+        if self._pins is not None:
+            residuals.append(self._pins[0])
+            self._weights.append(settings.pin_weight / max(len(self._pins[0]), 1))
+        cost = 0.0
+        for r, weight in zip(residuals, self._weights):
+            cost = cost + weight * _huber_cost(r, settings.robust_px)
+        self.cost = cost
         self.inliers = np.count_nonzero(use_m) + np.count_nonzero(use_s)
+
+    @property
+    def H(self):
+        return self.normal_equations()[0]
+
+    @property
+    def g(self):
+        return self.normal_equations()[1]
+
+    def normal_equations(self):
+        """(H, g) of the data term, made on first use."""
+        if self._normal_equations is None:
+            fit, k = self._fit, self._fit.settings.robust_px
+            jacobian = self.outline.skinned.jacobian(self.world, fit.axes_at(self.world), self._points, fit.P,
+                                                     self._position)
+            rows_m = np.einsum("nk,nkp->np", self._grad, jacobian)             # (n, N)
+            rows_s = np.einsum("mk,mkp->mp", self._direction, jacobian[self.nearest])
+            terms = [(self.r_m[self.use_m], rows_m[self.use_m]), (self.r_s[self.use_s], rows_s[self.use_s])]
+            if self._pins is not None:
+                terms.append(self._pins)
+            H, g = 0.0, 0.0
+            for (r, rows), weight in zip(terms, self._weights):
+                term_H, term_g = _huber_normal_equations(r, rows, k)
+                H, g = H + weight * term_H, g + weight * term_g
+            self._normal_equations = H, g
+        return self._normal_equations
 
     def _pin_residuals(self, fit):
         """(2p,) pixel offsets of the pinned bone ends from their targets and (2p, N) rows: a
@@ -306,12 +341,20 @@ class _FrameFit:
         self.tracked_component = tracked
         self.counts = {"evaluations": 0, "accepted": 0, "swap_tests": 0}
         self.pins = _pin_arrays(pins, settings.scale)
+        self._axes_seen = []    # (world, FreedomAxes) of the last poses asked about
 
     def axes_at(self, world):
-        """The freedoms' axes at a pose: the body's follow the root's heading since side-on."""
+        """The freedoms' axes at a pose: the body's follow the root's heading since side-on.
+        The last few poses' axes are kept (by the pose's world array itself), as a solve asks
+        for them at one pose for its Jacobian and again for its step."""
         if self.side_on is None:
             return FreedomAxes(self.plane_axes, self.plane_axes)
-        return FreedomAxes.heading(self.plane_axes, root_rotation(self.model, world) @ self.side_on.T)
+        for seen, axes in self._axes_seen:
+            if seen is world:
+                return axes
+        axes = FreedomAxes.heading(self.plane_axes, root_rotation(self.model, world) @ self.side_on.T)
+        self._axes_seen = [(world, axes)] + self._axes_seen[:3]
+        return axes
 
     def world_of(self, basis):
         return forward_kinematics(self.model.skeleton, basis, root=self.model.armature_matrix)
@@ -406,18 +449,30 @@ class _FrameFit:
         rotated = basis.copy()
         axes = self.axes_at(world)
         if len(rows):
-            # every bone's step and its halvings tested at once; each takes the largest that holds
-            steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
+            # the whole step first; the bones it breaks a limit of get it and its halvings tested
+            # (all at once), and each of their rows takes the largest that holds
             bones = self.freedoms.bones[rows]
-            turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, axes), bones)
-            tested = np.broadcast_to(bones, steps.shape).ravel()
-            holds = ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
-            level, column = holds.argmax(axis=0), np.arange(len(rows))
-            kept = holds[level, column]
-            delta[rows] = np.where(kept, steps[level, column], 0.0)
-            rotated[bones[kept]] = turned[level[kept], column[kept]]
+            turned, holds = self._turned_within_limits(basis, world, rows, delta[rows][None], axes, limits)
+            rotated[bones[holds[0]]] = turned[0, holds[0]]
+            broken = np.isin(bones, bones[~holds[0]])     # a bone with two rows is tested whole
+            if broken.any():
+                rows = rows[broken]
+                steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
+                turned, holds = self._turned_within_limits(basis, world, rows, steps, axes, limits)
+                level, column = holds.argmax(axis=0), np.arange(len(rows))
+                kept = holds[level, column]
+                delta[rows] = np.where(kept, steps[level, column], 0.0)
+                rotated[self.freedoms.bones[rows[kept]]] = turned[level[kept], column[kept]]
         trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, axes, rotated)
         return trial_basis, trial_world, delta
+
+    def _turned_within_limits(self, basis, world, rows, steps, axes, limits):
+        """The bases of the rotation `rows` turned by `steps` (levels, rows), their locked
+        angles held, and whether each holds its limits (levels, rows)."""
+        bones = self.freedoms.bones[rows]
+        turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, axes), bones)
+        tested = np.broadcast_to(bones, steps.shape).ravel()
+        return turned, ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
 
     def refit(self, reference, delta, iterations=None):
         """A hypothesis: `delta` applied to the linearization `reference` within the joint limits,
