@@ -94,6 +94,8 @@ class SilhouetteTrackerSettings:
     reach_iterations: int = 8           # refit steps of a leg turned into an uncovered region (its knee and hock need them)
     beam_frames: int = 4                # a close swap test's runner-up is tracked alongside for this many frames (0: off)
     beam_share: float = 0.2             # ... when its data cost came within this share of the winner's
+    prune_after: int = 2                # a hypothesis (turned round, a leg reached out) still costing ...
+    prune_share: float = 0.25           # ... this share more than the best after these steps is dropped (0: never)
     min_confidence: float = 0.5         # frames below are flagged
 
     def __post_init__(self):
@@ -474,14 +476,14 @@ class _FrameFit:
         tested = np.broadcast_to(bones, steps.shape).ravel()
         return turned, ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
 
-    def refit(self, reference, delta, iterations=None):
+    def refit(self, reference, delta, iterations=None, rival=None):
         """A hypothesis: `delta` applied to the linearization `reference` within the joint limits,
         refitted for `iterations` steps (default `swap_iterations`) on its own outline. Returns it
         and its total increment (the applied step not included: a hypothesis's jump is not
-        carried on as motion)."""
+        carried on as motion). rival: the data cost it must come near (see `solve`)."""
         basis, world, _ = self.step_with_limits(reference.basis, reference.world, delta,
                                                 LimitTest(self.model, reference.basis))
-        return self.solve(basis, world, iterations or self.settings.swap_iterations, final_outline=False)
+        return self.solve(basis, world, iterations or self.settings.swap_iterations, final_outline=False, rival=rival)
 
     def with_outline(self, linearization):
         """The linearization with a fresh outline (its silhouette), re-extracted if it has none."""
@@ -489,11 +491,14 @@ class _FrameFit:
             return linearization
         return self.linearize(linearization.basis, linearization.world)
 
-    def solve(self, basis, world, iterations, final_outline=True):
+    def solve(self, basis, world, iterations, final_outline=True, rival=None):
         """Levenberg-Marquardt from (basis, world), the prior centred there. The outline is
         re-extracted every `refresh_every` steps (costs are compared on one point set). Returns
         the final linearization (with a fresh outline unless `final_outline` is off) and the
-        total increment."""
+        total increment. rival: the data cost of the hypothesis this one competes with; still
+        `prune_share` above it after `prune_after` steps, the solve stops there (a hypothesis
+        that far behind has not been seen to catch up in the steps left, and the tests of
+        other hypotheses were most of the tracker's time)."""
         settings = self.settings
         inverse_var, centre = self.prior(world)
         limits = LimitTest(self.model, basis)
@@ -507,7 +512,11 @@ class _FrameFit:
         rotations = len(self.freedoms.bones)
         frozen = np.zeros(self.freedoms.size, bool)     # bones held at a joint limit for this solve
         since = 0
-        for _ in range(iterations - 1):
+        for step in range(iterations - 1):
+            if (rival is not None and settings.prune_share > 0 and step == settings.prune_after
+                    and current.cost > rival * (1 + settings.prune_share)):
+                self.counts["pruned"] = self.counts.get("pruned", 0) + 1
+                break
             if since >= settings.refresh_every:
                 current = self.linearize(current.basis, current.world)
                 cost = current.cost + 0.5 * float((inverse_var * (total - centre) ** 2).sum())
@@ -674,10 +683,10 @@ def _turned_round(fit, best, motion):
     back = fit.shift_increment(world, before - after)
     basis, world = apply_increment(model, basis, world, fit.freedoms, back, fit.axes_at(world))
     fit.counts["turn_tests"] = fit.counts.get("turn_tests", 0) + 1
-    other, total = fit.solve(basis, world, settings.iterations)
+    other, total = fit.solve(basis, world, settings.iterations, final_outline=False, rival=best.cost)
     if other.cost < best.cost * (1 - settings.swap_margin):
         fit.counts["turned_round"] = 1
-        return other, total
+        return fit.with_outline(other), total
     return best, motion
 
 
@@ -759,7 +768,7 @@ def _reach_uncovered(fit, best, motion):
         delta = reach_increment(fit, reference.world, leg, pixel)
         if not delta.any():
             continue
-        other, other_total = fit.refit(reference, delta, settings.reach_iterations)
+        other, other_total = fit.refit(reference, delta, settings.reach_iterations, rival=best.cost)
         if other.cost < best.cost * (1 - settings.swap_margin):
             best = fit.with_outline(other)
             motion = reference_motion + other_total

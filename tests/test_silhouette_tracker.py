@@ -503,3 +503,32 @@ def test_a_leg_reached_into_the_uncovered_subject_is_refitted_far_enough(gallop)
     # measured: left foreleg 30.2 with 2 steps, 2.1 with 8; right 29.3 and 2.3
     for leg in (LEFT_FORELEG, RIGHT_FORELEG):
         assert errors[leg, 8] < 5.0 and errors[leg, 2] > 4 * errors[leg, 8]
+
+
+def test_a_hypothesis_far_behind_is_dropped_and_the_winner_is_not(gallop):
+    """Frame 5 from a foreleg turned forward by 40 degrees (as above), and the model turned
+    half round: the reach test's hypotheses and the turn test's start far behind the fit or
+    catch up. With pruning (`prune_share`), the ones still far behind after `prune_after` steps
+    stop there: fewer evaluations, the same pose."""
+    from contour_mocap.core.components import LEFT_FORELEG
+
+    model, bases, projections, masks = gallop
+    frame = 5
+    fit = silhouette_tracker._FrameFit(model, masks[frame], projections[frame], SUBJECT,
+                                       silhouette_tracker.SilhouetteTrackerSettings())
+    world = fit.world_of(bases[frame - 1])
+    rows = np.flatnonzero((model.components[fit.freedoms.bones] == LEFT_FORELEG) & (fit.freedoms.axes == 2))
+    delta = np.zeros(fit.freedoms.size)
+    delta[rows[np.argmin(model.depth[fit.freedoms.bones[rows]])]] = np.radians(40)
+    basis, _ = silhouette_tracker.apply_increment(model, bases[frame - 1], world, fit.freedoms, delta, fit.plane_axes)
+    results = {}
+    for share in (0.0, 0.25):
+        settings = silhouette_tracker.SilhouetteTrackerSettings(prune_share=share, turn_test_iou=1.0, beam_frames=0)
+        results[share] = silhouette_tracker.track_frame(model, silhouette_tracker.SilhouetteState(basis, None),
+                                                        masks[frame], projections[frame], SUBJECT, settings)
+    counts = {share: result.counts for share, result in results.items()}
+    print("counts without / with pruning:", counts[0.0], counts[0.25])
+    assert counts[0.0].get("pruned", 0) == 0 and counts[0.25].get("pruned", 0) >= 1
+    assert counts[0.25]["evaluations"] < counts[0.0]["evaluations"]
+    assert counts[0.25].get("reached", 0) == counts[0.0].get("reached", 0) >= 1
+    assert np.abs(results[0.25].basis - results[0.0].basis).max() < 1e-9
