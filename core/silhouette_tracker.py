@@ -265,14 +265,6 @@ class _Linearization:
         self.cost = cost
         self.inliers = np.count_nonzero(use_m) + np.count_nonzero(use_s)
 
-    @property
-    def H(self):
-        return self.normal_equations()[0]
-
-    @property
-    def g(self):
-        return self.normal_equations()[1]
-
     def normal_equations(self):
         """(H, g) of the data term, made on first use."""
         if self._normal_equations is None:
@@ -521,8 +513,9 @@ class _FrameFit:
                 current = self.linearize(current.basis, current.world)
                 cost = current.cost + 0.5 * float((inverse_var * (total - centre) ** 2).sum())
                 since = 0
-            H = current.H + np.diag(inverse_var)
-            g = current.g + inverse_var * (total - centre)
+            H, g = current.normal_equations()
+            H = H + np.diag(inverse_var)
+            g = g + inverse_var * (total - centre)
             A = H + lam * np.diag(np.diag(H))
             # an active set: a bone whose step ran into its limit is held there, and the others
             # are solved without it
