@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .pose_state import axis_angle_matrix
-from .rotations import euler_to_matrix, matrix_to_euler
+from .rotations import AXES, euler_to_matrix, matrix_to_euler
 from .skeleton import forward_kinematics
 
 
@@ -240,18 +240,37 @@ class LimitTest:
     limit already broken at the start may only be approached, as in PoseState).
 
     The start's Euler angles are taken once: the fit tests every free bone several times a
-    step, and the start is fixed for a whole solve. Vectorized per Euler order."""
+    step, and the start is fixed for a whole solve. Bones of every Euler order go through one
+    'XYZ' conversion: a bone's rotation seen with its axes permuted into its order is an 'XYZ'
+    rotation (by the opposite angles for an odd permutation): the angles come out bit for bit,
+    the rotations rebuilt from them to rounding (1e-16; the products' terms come in another
+    order)."""
 
     def __init__(self, model, start_basis):
         skeleton = model.skeleton
         self.free = skeleton.free_axes
         self.low, self.high = skeleton.limits[:, :, 0], skeleton.limits[:, :, 1]
         self.checked = ~self.free.all(axis=1) | np.isfinite(self.low).any(axis=1) | np.isfinite(self.high).any(axis=1)
-        self.orders = np.asarray(skeleton.euler_orders, dtype=object)
+        # per bone: P maps its order's first, second, third axis to x, y, z; sign -1 when odd
+        axes = np.array([[AXES.index(letter) for letter in order] for order in skeleton.euler_orders])
+        self.permutation = np.zeros((len(axes), 3, 3))
+        self.permutation[np.arange(len(axes))[:, None], np.arange(3), axes] = 1.0
+        self.sign = np.linalg.det(self.permutation)[:, None]
         self.start = np.zeros((len(self.free), 3))
-        for order in set(self.orders[self.checked]):
-            rows = np.flatnonzero(self.checked & (self.orders == order))
-            self.start[rows] = matrix_to_euler(_unit(start_basis[rows, :3, :3]), order)
+        rows = np.flatnonzero(self.checked)
+        self.start[rows] = self._euler(_unit(start_basis[rows, :3, :3]), rows)
+
+    def _euler(self, rotations, bones):
+        """Euler angles (..., 3) of the bones' rotations (..., len(bones), 3, 3) in their orders."""
+        permutation = self.permutation[bones]
+        canonical = permutation @ rotations @ np.swapaxes(permutation, -1, -2)
+        return self.sign[bones] * (np.swapaxes(permutation, -1, -2) @ matrix_to_euler(canonical, "XYZ")[..., None])[..., 0]
+
+    def _rotation(self, angles, bones):
+        """Inverse of _euler."""
+        permutation = self.permutation[bones]
+        canonical = euler_to_matrix(self.sign[bones] * (permutation @ angles[..., None])[..., 0], "XYZ")
+        return np.swapaxes(permutation, -1, -2) @ canonical @ permutation
 
     def held(self, bases, bones):
         """`bases` (..., len(bones), 4, 4) with each bone's locked Euler angles put back to the
@@ -264,32 +283,27 @@ class LimitTest:
         if not hinged.any():
             return bases
         bases = np.array(bases, np.float64)
-        for order in set(self.orders[bones[hinged]]):
-            columns = np.flatnonzero(hinged & (self.orders[bones] == order))
-            chosen = bones[columns]
-            part = bases[..., columns, :3, :3]
-            scale = np.linalg.norm(part, axis=-2, keepdims=True)
-            angles = matrix_to_euler(part / scale, order)
-            angles = np.where(self.free[chosen], angles, self.start[chosen])
-            bases[..., columns, :3, :3] = euler_to_matrix(angles, order) * scale
+        columns = np.flatnonzero(hinged)
+        chosen = bones[columns]
+        part = bases[..., columns, :3, :3]
+        scale = np.linalg.norm(part, axis=-2, keepdims=True)
+        angles = np.where(self.free[chosen], self._euler(part / scale, chosen), self.start[chosen])
+        bases[..., columns, :3, :3] = self._rotation(angles, chosen) * scale
         return bases
 
     def violations(self, bases, bones):
         """(len(bones),) True where a bone's basis (`bases` (len(bones), 4, 4)) breaks a limit."""
         bones = np.asarray(bones, np.int64)
         bad = np.zeros(len(bones), bool)
-        checked = self.checked[bones]
-        orders = self.orders[bones]
-        for order in set(orders[checked]):
-            rows = np.flatnonzero(checked & (orders == order))
-            chosen = bones[rows]
-            before = self.start[chosen]
-            after = matrix_to_euler(_unit(bases[rows, :3, :3]), order)
-            locked_moved = np.any((np.abs(after - before) > 1e-9) & ~self.free[chosen], axis=1)
-            low, high = self.low[chosen], self.high[chosen]
-            excess_before = np.maximum(low - before, 0) + np.maximum(before - high, 0)
-            excess_after = np.maximum(low - after, 0) + np.maximum(after - high, 0)
-            bad[rows] = locked_moved | np.any(excess_after > excess_before + 1e-12, axis=1)
+        rows = np.flatnonzero(self.checked[bones])
+        chosen = bones[rows]
+        before = self.start[chosen]
+        after = self._euler(_unit(bases[rows, :3, :3]), chosen)
+        locked_moved = np.any((np.abs(after - before) > 1e-9) & ~self.free[chosen], axis=1)
+        low, high = self.low[chosen], self.high[chosen]
+        excess_before = np.maximum(low - before, 0) + np.maximum(before - high, 0)
+        excess_after = np.maximum(low - after, 0) + np.maximum(after - high, 0)
+        bad[rows] = locked_moved | np.any(excess_after > excess_before + 1e-12, axis=1)
         return bad
 
 
