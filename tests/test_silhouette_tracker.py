@@ -532,3 +532,40 @@ def test_a_hypothesis_far_behind_is_dropped_and_the_winner_is_not(gallop):
     assert counts[0.25]["evaluations"] < counts[0.0]["evaluations"]
     assert counts[0.25].get("reached", 0) == counts[0.0].get("reached", 0) >= 1
     assert np.abs(results[0.25].basis - results[0.0].basis).max() < 1e-9
+
+
+def test_limit_test_reads_every_rotation_order_as_its_own():
+    """The default dog's bones have four Euler orders and LimitTest converts them all as 'XYZ'
+    with each bone's axes permuted into its order: its angles must be each order's own
+    (rotations.matrix_to_euler bone by bone), bit for bit, and a hinge held by it must keep its
+    free angle and put back its locked ones."""
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from contour_mocap.core.asf import read_asf
+    from contour_mocap.core.asf_rig import asf_rig
+    from contour_mocap.core.joint_increment import LimitTest
+    from contour_mocap.core.rotations import euler_to_matrix, matrix_to_euler
+
+    skeleton = asf_rig(read_asf(Path(__file__).resolve().parents[1] / "assets" / "default_dog" /
+                                "default_dog.asf")).skeleton
+    orders = skeleton.euler_orders
+    assert len(set(orders)) >= 3
+    rng = np.random.default_rng(7)
+    angles = rng.uniform(-1.2, 1.2, (len(orders), 3))
+    bases = np.tile(np.eye(4), (len(orders), 1, 1))
+    bases[:, :3, :3] = [euler_to_matrix(a, order) for a, order in zip(angles, orders)]
+    limits = LimitTest(SimpleNamespace(skeleton=skeleton), bases)
+    unit = bases[:, :3, :3] / np.linalg.norm(bases[:, :3, :3], axis=-2, keepdims=True)   # as LimitTest takes them
+    for bone in np.flatnonzero(limits.checked):
+        assert np.array_equal(limits.start[bone], matrix_to_euler(unit[bone], orders[bone]))
+    hinges = np.flatnonzero(limits.checked & ~skeleton.free_axes.all(axis=1) & skeleton.free_axes.any(axis=1))
+    assert len(hinges) >= 4
+    turned = bases[hinges].copy()
+    turned[:, :3, :3] = [euler_to_matrix(a + 0.1, orders[b]) for a, b in zip(angles[hinges], hinges)]
+    held = limits.held(turned, hinges)
+    for row, bone in enumerate(hinges):
+        after = matrix_to_euler(held[row, :3, :3], orders[bone])
+        free = skeleton.free_axes[bone]
+        assert np.allclose(after[free], angles[bone][free] + 0.1, atol=1e-12)
+        assert np.allclose(after[~free], angles[bone][~free], atol=1e-12)
