@@ -49,6 +49,14 @@ def default_reference(dataset):
     return own["path"] if own["kind"] == "gltf" else "default_dog"
 
 
+def resolved_reference(dataset, reference, data_root):
+    """The reference model to fit: `reference` (or the dataset's own), a rig as its full path."""
+    reference = reference or default_reference(dataset)
+    if reference != "default_dog":
+        reference = str(datasets.resolve_rig(reference, data_root).resolve())
+    return reference
+
+
 def load_pipeline():
     try:
         return importlib.import_module("contour_mocap.bench.pipeline")
@@ -149,9 +157,7 @@ def run(args):
     started = time.perf_counter()
     dataset = datasets.build(args.dataset, args.cache, args.data_root, args.frames)
     built = time.perf_counter()
-    reference = args.reference or default_reference(dataset)
-    if reference != "default_dog":
-        reference = str(datasets.resolve_rig(reference, args.data_root).resolve())
+    reference = resolved_reference(dataset, args.reference, args.data_root)
     pipeline = load_pipeline()
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
                "data_root": str(args.data_root), "solver": args.solver,

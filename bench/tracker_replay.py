@@ -32,18 +32,19 @@ from contour_mocap.core import silhouette_tracker
 
 from . import datasets, pipeline
 from .datasets.joint_targets import joint_targets
-from .run import DEFAULT_CACHE, DEFAULT_DATA_ROOT, default_reference
+from .run import DEFAULT_CACHE, DEFAULT_DATA_ROOT, resolved_reference
 
 
 def record(dataset, out):
     """Run the pipeline on `dataset` with the silhouette tracker and pickle its calls to `out`."""
-    calls, model = [], {}
+    calls, model = [], None
     original = silhouette_tracker.track_frame
 
-    def recording(model_, previous, mask, P, subject_frame, settings=silhouette_tracker.SilhouetteTrackerSettings(),
+    def recording(tracked, previous, mask, P, subject_frame, settings=silhouette_tracker.SilhouetteTrackerSettings(),
                   boxes=None, pins=None):
-        result = original(model_, previous, mask, P, subject_frame, settings, boxes, pins)
-        model["model"] = model_
+        nonlocal model
+        result = original(tracked, previous, mask, P, subject_frame, settings, boxes, pins)
+        model = tracked
         calls.append({"previous": previous, "mask": mask, "P": P, "subject_frame": subject_frame,
                       "settings": settings, "pins": pins, "basis": result.basis})
         return result
@@ -51,9 +52,7 @@ def record(dataset, out):
     import contour_mocap
     contour_mocap.register()
     built = datasets.build(dataset, DEFAULT_CACHE, DEFAULT_DATA_ROOT, None)
-    reference = default_reference(built)
-    if reference != "default_dog":
-        reference = str(datasets.resolve_rig(reference, DEFAULT_DATA_ROOT).resolve())
+    reference = resolved_reference(built, None, DEFAULT_DATA_ROOT)
     options = {"joint_targets": joint_targets(built, reference), "solver": "silhouette"}
     silhouette_tracker.track_frame = recording
     try:
@@ -62,7 +61,7 @@ def record(dataset, out):
         silhouette_tracker.track_frame = original
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "wb") as file:
-        pickle.dump({"dataset": dataset, "model": model["model"], "calls": calls}, file)
+        pickle.dump({"dataset": dataset, "model": model, "calls": calls}, file)
     return {"dataset": dataset, "calls": len(calls), "out": str(out)}
 
 
