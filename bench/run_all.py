@@ -5,7 +5,10 @@ memory), results written as JSON to bench_out/ and as the table in docs/benchmar
 
 Every dataset runs once per tracker (bench.pipeline.SOLVERS), so the paper's tracker and the
 alternatives sit side by side in one table, and once more with the silhouette tracker's
-Nearer / Farther option off (the default has it on; the row shows what it buys).
+Nearer / Farther option off (the default has it on; the row shows what it buys). Real footage
+(DAVIS) is also tracked with another dog's rig as the reference model (OTHER_MODELS): the
+default dog is not the filmed dog's shape, and the row shows how much of the silhouette gap
+that accounts for.
 """
 
 import argparse
@@ -21,6 +24,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 STANDARD = ("davis:dog", "davis:dog-agility", "gltf:Husky.glb:Walk", "gltf:Fox.glb:Walk", "demo")
+OTHER_MODELS = ("Husky.glb",)       # reference rigs also tried on real footage
 DOC = REPO / "docs" / "benchmarks.md"
 BEGIN, END = "<!-- bench:results -->", "<!-- /bench:results -->"
 COLUMNS = (("dataset", "dataset"), ("solver", "solver"), ("frames", "frames"),
@@ -30,9 +34,10 @@ COLUMNS = (("dataset", "dataset"), ("solver", "solver"), ("frames", "frames"),
            ("tracking.fps", "track fps"), ("total_seconds", "total s"), ("peak_rss_mb", "peak RSS MB"))
 
 
-def variants():
+def variants(dataset):
     """(label, bench.run arguments) per row of a dataset: each tracker, then the silhouette
-    tracker without Nearer / Farther."""
+    tracker without Nearer / Farther, then (real footage only: synthetic sets are tracked with
+    the rig that was filmed) with each of OTHER_MODELS as the reference."""
     try:
         pipeline = importlib.import_module("contour_mocap.bench.pipeline")
     except ModuleNotFoundError:
@@ -40,6 +45,9 @@ def variants():
     rows = [(solver, ["--solver", solver]) for solver in getattr(pipeline, "SOLVERS", [])]
     if "silhouette" in getattr(pipeline, "SOLVERS", []):
         rows.append(("silhouette, no depth", ["--solver", "silhouette", "--no-depth"]))
+        if dataset.startswith("davis:"):
+            rows += [(f"silhouette, {rig} model", ["--solver", "silhouette", "--reference", rig])
+                     for rig in OTHER_MODELS]
     return rows or [(None, [])]
 
 
@@ -133,7 +141,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     results, commands = [], []
     for dataset in args.only:
-        for label, arguments in variants():
+        for label, arguments in variants(dataset):
             out = out_file(args.out_dir, dataset, label)
             commands.append(command(dataset, out.relative_to(REPO) if out.is_relative_to(REPO) else out,
                                     args.frames, arguments))
