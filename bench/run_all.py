@@ -23,7 +23,10 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-STANDARD = ("davis:dog", "davis:dog-agility", "gltf:Husky.glb:Walk", "gltf:Fox.glb:Walk", "demo")
+TUNED = ("davis:dog", "davis:dog-agility", "gltf:Husky.glb:Walk", "gltf:Fox.glb:Walk", "demo")
+# Clips no setting was chosen on (added in the seventh session): how the trackers generalize.
+HELD_OUT = ("gltf:Husky.glb:Gallop", "gltf:Horse.glb:Walk", "gltf:ShibaInu.glb:Walk", "gltf:Horse.glb:Gallop")
+STANDARD = TUNED + HELD_OUT
 OTHER_MODELS = ("Husky.glb",)       # reference rigs also tried on real footage
 DOC = REPO / "docs" / "benchmarks.md"
 BEGIN, END = "<!-- bench:results -->", "<!-- /bench:results -->"
