@@ -11,6 +11,7 @@ bit-identical, as in PoseState; followers (IK paw bones) move rigidly with their
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -38,6 +39,11 @@ class Freedoms:
     @property
     def size(self):
         return len(self.bones) + 2 * self.translate + self.depth + self.tilt + self.yaw
+
+    @cached_property
+    def distinct(self):
+        """No bone has two rotations (leg abduction off): the steps' tests can go row by row."""
+        return len(np.unique(self.bones)) == len(self.bones)
 
 
 @dataclass(frozen=True)
@@ -74,17 +80,18 @@ class FreedomAxes:
 
 
 def local_axis_rotations(world, bones, axes_world, angles):
-    """(R, 4, 4) local rotations: turning bone b's frame by `angle` about world axis a."""
+    """(..., R, 4, 4) local rotations: turning bone b's frame by `angle` about world axis a, for
+    angles (..., R) (the bones' local axes are taken once for every level of angles)."""
     frames = world[bones, :3, :3]
     frames = frames / np.sqrt((frames * frames).sum(axis=1, keepdims=True))
     local_axes = np.einsum("rji,rj->ri", frames, axes_world)
     x, y, z = (local_axes / np.sqrt((local_axes * local_axes).sum(axis=1, keepdims=True))).T
     k = np.zeros((len(bones), 3, 3))
     k[:, 0, 1], k[:, 0, 2], k[:, 1, 0], k[:, 1, 2], k[:, 2, 0], k[:, 2, 1] = -z, y, z, -x, -y, x
-    angles = np.asarray(angles, np.float64)[:, None, None]
-    out = np.zeros((len(bones), 4, 4))
-    out[:, 3, 3] = 1.0
-    out[:, :3, :3] = np.eye(3) + np.sin(angles) * k + (1 - np.cos(angles)) * (k @ k)
+    angles = np.asarray(angles, np.float64)[..., None, None]
+    out = np.zeros(angles.shape[:-2] + (4, 4))
+    out[..., 3, 3] = 1.0
+    out[..., :3, :3] = np.eye(3) + np.sin(angles) * k + (1 - np.cos(angles)) * (k @ k)
     return out
 
 
@@ -94,11 +101,8 @@ def turned_bases(basis, world, freedoms, rows, angles, axes):
     only the bones' own bases). A bone with two rows (leg abduction) has both composed on, in
     row order, in the entries of each."""
     bones = freedoms.bones[rows]
-    angles = np.asarray(angles, np.float64)
-    axes = np.broadcast_to(FreedomAxes.of(axes).body[:, freedoms.axes[rows]].T, angles.shape + (3,))
-    local = local_axis_rotations(world, np.broadcast_to(bones, angles.shape).ravel(), axes.reshape(-1, 3),
-                                 angles.ravel()).reshape(angles.shape + (4, 4))
-    if len(np.unique(bones)) == len(bones):
+    local = local_axis_rotations(world, bones, FreedomAxes.of(axes).body[:, freedoms.axes[rows]].T, angles)
+    if freedoms.distinct or len(np.unique(bones)) == len(bones):
         return basis[bones] @ local
     turned = np.broadcast_to(basis[bones], local.shape).copy()
     for row, bone in enumerate(bones):
@@ -251,6 +255,7 @@ class LimitTest:
         self.free = skeleton.free_axes
         self.low, self.high = skeleton.limits[:, :, 0], skeleton.limits[:, :, 1]
         self.checked = ~self.free.all(axis=1) | np.isfinite(self.low).any(axis=1) | np.isfinite(self.high).any(axis=1)
+        self.hinged = self.checked & ~self.free.all(axis=1)      # a locked axis and a free one
         # per bone: P maps its order's first, second, third axis to x, y, z; sign -1 when odd
         axes = np.array([[AXES.index(letter) for letter in order] for order in skeleton.euler_orders])
         self.permutation = np.zeros((len(axes), 3, 3))
@@ -279,14 +284,14 @@ class LimitTest:
         body yawed, the Subject Plane a little off the rig's): unheld, every such turn moved a
         locked axis and was refused, so the hinges never bent."""
         bones = np.asarray(bones, np.int64)
-        hinged = self.checked[bones] & ~self.free[bones].all(axis=1)
+        hinged = self.hinged[bones]
         if not hinged.any():
             return bases
         bases = np.array(bases, np.float64)
         columns = np.flatnonzero(hinged)
         chosen = bones[columns]
         part = bases[..., columns, :3, :3]
-        scale = np.linalg.norm(part, axis=-2, keepdims=True)
+        scale = _column_norms(part)
         angles = np.where(self.free[chosen], self._euler(part / scale, chosen), self.start[chosen])
         bases[..., columns, :3, :3] = self._rotation(angles, chosen) * scale
         return bases
@@ -309,4 +314,10 @@ class LimitTest:
 
 def _unit(rotation):
     """Rotation part of (..., 3, 3) matrices whose columns may carry a bone scale."""
-    return rotation / np.linalg.norm(rotation, axis=-2, keepdims=True)
+    return rotation / _column_norms(rotation)
+
+
+def _column_norms(matrices):
+    """(..., 1, 3) column lengths of (..., 3, 3) matrices: np.linalg.norm(axis=-2)'s arithmetic
+    (the same reduction) without its per-call checks."""
+    return np.sqrt(np.add.reduce(matrices * matrices, axis=-2, keepdims=True))

@@ -43,7 +43,7 @@ def matrix_to_euler(matrices, order="XYZ"):
     matrices = np.asarray(matrices, np.float64)
     i, j, k = (AXES.index(letter) for letter in order)
     p = 1.0 if (j - i) % 3 == 1 else -1.0
-    sin_b = np.clip(-p * matrices[..., k, i], -1.0, 1.0)
+    sin_b = np.minimum(np.maximum(-p * matrices[..., k, i], -1.0), 1.0)     # np.clip's values, faster
     regular = np.sqrt(np.maximum(0.0, 1.0 - sin_b ** 2)) > 1e-9
     angles = np.zeros(matrices.shape[:-2] + (3,))
     angles[..., j] = np.arcsin(sin_b)

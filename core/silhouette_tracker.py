@@ -209,7 +209,9 @@ class _Linearization:
         model, settings, field_ = fit.model, fit.settings, fit.field
         skinning = world @ model.inverse_rest
         if outline_of is None:
-            blended = np.einsum("vk,vkij->vij", model.weights, skinning[model.skin.joints, :3, :])
+            # each vertex's influences' (3, 4) rows gathered from one contiguous (J, 12) array
+            rows = np.ascontiguousarray(skinning[:, :3, :]).reshape(len(skinning), 12)
+            blended = np.einsum("vk,vki->vi", model.weights, rows[model.skin.joints]).reshape(-1, 3, 4)
             vertices = np.einsum("vij,vj->vi", blended[:, :, :3], model.rest_vertices) + blended[:, :, 3]
             pixels, depth = project(fit.P, vertices)
             contour = model_contour(pixels, depth, model.triangles, model.edges, model.edge_faces,
@@ -257,8 +259,8 @@ class _Linearization:
         self._pins = self._pin_residuals(fit) if fit.pins is not None else None
         residuals = [r_m[use_m], r_s[use_s]]
         if self._pins is not None:
-            residuals.append(self._pins[0])
-            self._weights.append(settings.pin_weight / max(len(self._pins[0]), 1))
+            residuals.append(self._pins)
+            self._weights.append(settings.pin_weight / max(len(self._pins), 1))
         cost = 0.0
         for r, weight in zip(residuals, self._weights):
             cost = cost + weight * _huber_cost(r, settings.robust_px)
@@ -275,7 +277,7 @@ class _Linearization:
             rows_s = np.einsum("mk,mkp->mp", self._direction, jacobian[self.nearest])
             terms = [(self.r_m[self.use_m], rows_m[self.use_m]), (self.r_s[self.use_s], rows_s[self.use_s])]
             if self._pins is not None:
-                terms.append(self._pins)
+                terms.append((self._pins, self._pin_rows(fit)))
             H, g = 0.0, 0.0
             for (r, rows), weight in zip(terms, self._weights):
                 term_H, term_g = _huber_normal_equations(r, rows, k)
@@ -283,16 +285,23 @@ class _Linearization:
             self._normal_equations = H, g
         return self._normal_equations
 
-    def _pin_residuals(self, fit):
-        """(2p,) pixel offsets of the pinned bone ends from their targets and (2p, N) rows: a
-        head moves with its bone's frame, a tail too, so each is a point skinned to one bone."""
-        bones, tails, targets = fit.pins
+    def _pin_ends(self, fit):
+        bones, tails, _ = fit.pins
         heads = self.world[bones, :3, 3]
-        ends = heads + tails[:, None] * self.world[bones, :3, 1] * fit.model.skeleton.lengths[bones, None]
-        xy, _ = project(fit.P, ends)
-        jacobian = point_jacobian(fit.model, self.world, fit.freedoms, fit.axes_at(self.world), ends[:, None],
-                                  bones[:, None], np.ones((len(bones), 1)), fit.P)
-        return (xy - targets).ravel(), jacobian.reshape(-1, fit.freedoms.size)
+        return heads + tails[:, None] * self.world[bones, :3, 1] * fit.model.skeleton.lengths[bones, None]
+
+    def _pin_residuals(self, fit):
+        """(2p,) pixel offsets of the pinned bone ends from their targets."""
+        xy, _ = project(fit.P, self._pin_ends(fit))
+        return (xy - fit.pins[2]).ravel()
+
+    def _pin_rows(self, fit):
+        """(2p, N) derivative rows of the pin residuals (made with the normal equations only): a
+        head moves with its bone's frame, a tail too, so each is a point skinned to one bone."""
+        bones = fit.pins[0]
+        jacobian = point_jacobian(fit.model, self.world, fit.freedoms, fit.axes_at(self.world),
+                                  self._pin_ends(fit)[:, None], bones[:, None], np.ones((len(bones), 1)), fit.P)
+        return jacobian.reshape(-1, fit.freedoms.size)
 
     def mean_residual(self):
         values = np.concatenate([np.abs(self.r_m[self.use_m]), self.r_s[self.use_s]])
@@ -448,7 +457,8 @@ class _FrameFit:
             bones = self.freedoms.bones[rows]
             turned, holds = self._turned_within_limits(basis, world, rows, delta[rows][None], axes, limits)
             rotated[bones[holds[0]]] = turned[0, holds[0]]
-            broken = np.isin(bones, bones[~holds[0]])     # a bone with two rows is tested whole
+            # a bone with two rows is tested whole
+            broken = ~holds[0] if self.freedoms.distinct else np.isin(bones, bones[~holds[0]])
             if broken.any():
                 rows = rows[broken]
                 steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)

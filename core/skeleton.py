@@ -32,6 +32,7 @@ class Skeleton:
     deform: np.ndarray = None      # (J,) bool: the bone moves skin (IK/pole helpers do not)
     _levels: list = field(default=None, repr=False, compare=False)
     _relative: tuple = field(default=None, repr=False, compare=False)   # (rest it was taken from, relative_rest)
+    _plan: tuple = field(default=None, repr=False, compare=False)       # (parents it was taken from, kinematic_plan)
 
     def __post_init__(self):
         count = len(self.names)
@@ -90,6 +91,17 @@ class Skeleton:
             self._relative = (self.rest, relative)
         return self._relative[1]
 
+    def kinematic_plan(self):
+        """Per hierarchy level, root-most first: (its root bones, its other bones, their parents),
+        taken once per `parents` array (forward kinematics walks them on every call)."""
+        if self._plan is None or self._plan[0] is not self.parents:
+            plan = []
+            for bones in self._levels:
+                parents = self.parents[bones]
+                plan.append((bones[parents < 0], bones[parents >= 0], parents[parents >= 0]))
+            self._plan = (self.parents, plan)
+        return self._plan[1]
+
 
 def _hierarchy_levels(parents):
     count = len(parents)
@@ -138,15 +150,12 @@ def forward_kinematics(skeleton, basis, root=None):
     local = relative[None] @ poses
     world = np.empty_like(local)
     top = np.eye(4) if root is None else np.asarray(root, np.float64)
-    top = np.broadcast_to(top if top.ndim == 3 else top[None], (len(poses), 4, 4))
-    for bones in skeleton.levels:
-        parents = skeleton.parents[bones]
-        roots = parents < 0
-        if roots.any():
-            world[:, bones[roots]] = top[:, None] @ local[:, bones[roots]]
-        inner = ~roots
-        if inner.any():
-            world[:, bones[inner]] = world[:, parents[inner]] @ local[:, bones[inner]]
+    top = top if top.ndim == 3 else top[None]
+    for roots, inner, parents in skeleton.kinematic_plan():
+        if len(roots):
+            world[:, roots] = top[:, None] @ local[:, roots]
+        if len(inner):
+            world[:, inner] = world[:, parents] @ local[:, inner]
     return world if batched else world[0]
 
 
