@@ -187,10 +187,11 @@ def _snap_windows(outline, box, radius):
     """(n, (2r+1)^2) flat sub-image cells of the window around each outline pixel (clipped to
     the box): where a snap looks for silhouette edges."""
     x0, y0, x1, y1 = box
-    offsets = np.arange(-radius, radius + 1)
-    dx, dy = np.meshgrid(offsets, offsets)
-    gx = np.clip(outline[:, 0, None] - x0 + dx.ravel(), 0, x1 - x0 - 1)
-    gy = np.clip(outline[:, 1, None] - y0 + dy.ravel(), 0, y1 - y0 - 1)
+    side = 2 * radius + 1
+    offsets = np.arange(side * side)
+    dx, dy = offsets % side - radius, offsets // side - radius      # row by row, as np.meshgrid's
+    gx = np.minimum(np.maximum(outline[:, 0, None] - x0 + dx, 0), x1 - x0 - 1)
+    gy = np.minimum(np.maximum(outline[:, 1, None] - y0 + dy, 0), y1 - y0 - 1)
     return gy * (x1 - x0) + gx
 
 
@@ -219,7 +220,7 @@ def _edge_owner_image(pixels, depth, edges, candidates, box, spacing, cells):
     cell, edge_of, z = cell[finite], edge_of[finite], z[finite]
     order = np.lexsort((z, cell))  # by cell, nearest first
     cell, edge_of = cell[order], edge_of[order]
-    first = np.r_[True, cell[1:] != cell[:-1]]
+    first = np.concatenate(([True], cell[1:] != cell[:-1]))
     owner = np.full(height * width, -1, np.int64)
     owner[cell[first]] = candidates[edge_of[first]]
     return owner
@@ -232,7 +233,7 @@ def _snap(outline, edge, pixels, edges):
     owned = edge >= 0
     a, b = pixels[edges[edge[owned], 0]], pixels[edges[edge[owned], 1]]
     ab = b - a
-    centres = np.broadcast_to(centre[:, None], edge.shape + (2,))[owned]
+    centres = centre[np.nonzero(owned)[0]]
     length2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
     to_centre = centres - a
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -176,7 +176,8 @@ def _huber_normal_equations(r, rows, k):
     derivative rows, the weights fixed at the current residuals (IRLS)."""
     a = np.abs(r)
     w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
-    return (rows.T * w) @ rows, (rows.T * w) @ r
+    weighted = rows.T * w
+    return weighted @ rows, weighted @ r
 
 
 class _OutlinePoints:
@@ -208,9 +209,9 @@ class _Linearization:
         self.basis, self.world = basis, world
         model, settings, field_ = fit.model, fit.settings, fit.field
         skinning = world @ model.inverse_rest
+        # each point's influences' (3, 4) rows are gathered from one contiguous (J, 12) array
+        rows = np.ascontiguousarray(skinning[:, :3, :]).reshape(len(skinning), 12)
         if outline_of is None:
-            # each vertex's influences' (3, 4) rows gathered from one contiguous (J, 12) array
-            rows = np.ascontiguousarray(skinning[:, :3, :]).reshape(len(skinning), 12)
             blended = np.einsum("vk,vki->vi", model.weights, rows[model.skin.joints]).reshape(-1, 3, 4)
             vertices = np.einsum("vij,vj->vi", blended[:, :, :3], model.rest_vertices) + blended[:, :, 3]
             pixels, depth = project(fit.P, vertices)
@@ -229,7 +230,8 @@ class _Linearization:
         outline = self.outline
         self.component, self.tracked = outline.component, outline.tracked
         joints = outline.joints
-        moved = np.einsum("nmij,nmj->nmi", skinning[joints, :3, :3], outline.rest) + skinning[joints, :3, 3]
+        influence = rows[joints].reshape(joints.shape + (3, 4))
+        moved = np.einsum("nmij,nmj->nmi", influence[..., :3], outline.rest) + influence[..., 3]
         points = moved * outline.coefficients[:, :, None]
         position = points.sum(axis=1)
         self.xy, _ = project(fit.P, position)
@@ -325,14 +327,15 @@ class _Linearization:
 
 
 class _FrameFit:
-    def __init__(self, model, mask, P, subject_frame, settings, pins=None, side_on=None):
+    def __init__(self, model, mask, P, subject_frame, settings, pins=None, side_on=None, field=None):
         """side_on: the root's world rotation (3, 3) when the body stood side-on in the Subject
-        Plane (None: the bones turn about the plane's own axes)."""
+        Plane (None: the bones turn about the plane's own axes). field: the mask's SubjectField
+        at the settings' scale, when the caller has it (the beam's two tracks share one)."""
         self.model, self.settings = model, settings
         P = _matrix(P)
         if P.shape != (3, 4):
             raise InputError(f"the projection must be 3x4, got {P.shape}")
-        self.field = subject_field(mask, settings.scale, settings.outline_step)
+        self.field = subject_field(mask, settings.scale, settings.outline_step) if field is None else field
         self.P = np.diag([settings.scale, settings.scale, 1.0]) @ P
         frame = _matrix(subject_frame)
         self.plane_axes = frame[:3, :3] / np.linalg.norm(frame[:3, :3], axis=0)
@@ -461,7 +464,8 @@ class _FrameFit:
             broken = ~holds[0] if self.freedoms.distinct else np.isin(bones, bones[~holds[0]])
             if broken.any():
                 rows = rows[broken]
-                steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
+                # the halvings (the whole step, level 0, is known to break: it is not turned again)
+                steps = delta[rows] * 0.5 ** np.arange(1, 5)[:, None]                  # (4, rows)
                 turned, holds = self._turned_within_limits(basis, world, rows, steps, axes, limits)
                 level, column = holds.argmax(axis=0), np.arange(len(rows))
                 kept = holds[level, column]
@@ -811,13 +815,14 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     pins: core.fit.Pin records, bone ends the artist placed at pixels on this frame (soft).
     """
     settings = _own(settings)
-    result = _track_one(model, previous, mask, P, subject_frame, settings, pins)
+    field_ = subject_field(mask, settings.scale, settings.outline_step)
+    result = _track_one(model, previous, mask, P, subject_frame, settings, pins, field_)
     if settings.beam_frames > 0:
-        result = _beam_step(model, previous, result, mask, P, subject_frame, settings, pins)
+        result = _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_)
     return result
 
 
-def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins):
+def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_=None):
     """A two-hypothesis beam over leg labellings. Where legs cross, one frame's silhouette barely
     tells the labellings apart, and the swap test commits to one; over the next frames, each
     labelling tracked with its own motion, the wrong one fits worse. So the runner-up of a close
@@ -828,7 +833,7 @@ def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins):
     if beam is not None:
         other_state, other_sum, own_sum, age = beam
         alone = replace(settings, beam_frames=0, swap_test=False)
-        other = _track_one(model, other_state, mask, P, subject_frame, alone, pins)
+        other = _track_one(model, other_state, mask, P, subject_frame, alone, pins, field_)
         other_sum, own_sum, age = other_sum + other.cost, own_sum + result.cost, age + 1
         result.counts["beam_frames"] = 1
         if other_sum < own_sum * (1 - settings.swap_margin):
@@ -842,14 +847,15 @@ def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins):
     return result
 
 
-def _track_one(model, previous, mask, P, subject_frame, settings, pins):
-    """One frame of one track (each of the beam's tracks takes one)."""
+def _track_one(model, previous, mask, P, subject_frame, settings, pins, field_=None):
+    """One frame of one track (each of the beam's tracks takes one); field_: the mask's
+    SubjectField, when the caller has it."""
     basis = np.array(previous.basis, np.float64)
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     side_on = getattr(previous, "side_on", None)
     if side_on is None:         # a state from elsewhere (the paper's tracker): side-on as it stands
         side_on = root_rotation(model, world)
-    fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on if settings.turn_with_body else None)
+    fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on if settings.turn_with_body else None, field_)
     velocity = getattr(previous, "velocity", None)
     if velocity is None or len(velocity) != fit.freedoms.size:
         velocity = np.zeros(fit.freedoms.size)
