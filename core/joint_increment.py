@@ -203,6 +203,11 @@ class SkinnedPoints:
     def jacobian(self, world, axes, points, P, position=None):
         """(n, 2, N) derivative of the points' pixels at `points` (n, M, 3); position: their
         sums over M when the caller has them."""
+        return np.stack(self.image_rates(world, axes, points, P, position), axis=1)
+
+    def image_rates(self, world, axes, points, P, position=None):
+        """The Jacobian's two rows apart, each (n, N) and contiguous: d pixel x, d pixel y (a
+        fit weighs them per point, without the (n, 2, N) array's strides)."""
         model, freedoms = self.model, self.freedoms
         axes = FreedomAxes.of(axes)
         position = points.sum(axis=1) if position is None else position        # (n, 3)
@@ -226,11 +231,9 @@ class SkinnedPoints:
         homogeneous = position @ P[:, :3].T + P[:, 3]
         w = homogeneous[:, 2:]
         rate = (velocity.reshape(-1, 3) @ P[:, :3].T).reshape(velocity.shape)   # (n, N, 3)
-        jac = np.empty(velocity.shape[:2] + (2,))
         square = w ** 2
-        for k in (0, 1):
-            jac[:, :, k] = (rate[:, :, k] * w - homogeneous[:, k:k + 1] * rate[:, :, 2]) / square
-        return np.transpose(jac, (0, 2, 1))
+        return ((rate[:, :, 0] * w - homogeneous[:, 0:1] * rate[:, :, 2]) / square,
+                (rate[:, :, 1] * w - homogeneous[:, 1:2] * rate[:, :, 2]) / square)
 
 
 def _cross(a, b):

@@ -273,11 +273,15 @@ class _Linearization:
         """(H, g) of the data term, made on first use."""
         if self._normal_equations is None:
             fit, k = self._fit, self._fit.settings.robust_px
-            jacobian = self.outline.skinned.jacobian(self.world, fit.axes_at(self.world), self._points, fit.P,
-                                                     self._position)
-            rows_m = np.einsum("nk,nkp->np", self._grad, jacobian)             # (n, N)
-            rows_s = np.einsum("mk,mkp->mp", self._direction, jacobian[self.nearest])
-            terms = [(self.r_m[self.use_m], rows_m[self.use_m]), (self.r_s[self.use_s], rows_s[self.use_s])]
+            jx, jy = self.outline.skinned.image_rates(self.world, fit.axes_at(self.world), self._points, fit.P,
+                                                      self._position)
+            # the residuals' rows: each used point's two image rates weighed by the field's
+            # gradient (model points) or the offset's direction (subject samples)
+            grad, near = self._grad[self.use_m], self.nearest[self.use_s]
+            rows_m = grad[:, 0, None] * jx[self.use_m] + grad[:, 1, None] * jy[self.use_m]
+            direction = self._direction[self.use_s]
+            rows_s = direction[:, 0, None] * jx[near] + direction[:, 1, None] * jy[near]
+            terms = [(self.r_m[self.use_m], rows_m), (self.r_s[self.use_s], rows_s)]
             if self._pins is not None:
                 terms.append((self._pins, self._pin_rows(fit)))
             H, g = 0.0, 0.0
