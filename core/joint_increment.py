@@ -64,19 +64,23 @@ class FreedomAxes:
         return axes if isinstance(axes, FreedomAxes) else FreedomAxes(axes, axes)
 
     @staticmethod
-    def heading(plane, turn):
+    def heading(plane, turn, handedness=None):
         """The plane's axes with the body's turned about the plane's up axis as far as the world
         rotation `turn` (3, 3) turns the plane's forward axis round it (its heading; its tilt
-        and roll are left out, so the bones' axis stays level)."""
+        and roll are left out, so the bones' axis stays level). handedness: the sign of the
+        plane's determinant, when the caller keeps it."""
         x, y = plane[:, 0], plane[:, 1]
         forward = turn @ x
         level = forward - (forward @ y) * y
-        length = np.linalg.norm(level)
+        length = np.sqrt(level @ level)     # np.linalg.norm's arithmetic
         if length < 1e-9:                   # pointing straight up or down: no heading
             return FreedomAxes(plane, plane)
         level = level / length
-        side = np.sign(np.linalg.det(plane)) * np.cross(level, y)
-        return FreedomAxes(plane, np.column_stack([level, y, side]))
+        if handedness is None:
+            handedness = np.sign(np.linalg.det(plane))
+        cross = np.array([level[1] * y[2] - level[2] * y[1], level[2] * y[0] - level[0] * y[2],
+                          level[0] * y[1] - level[1] * y[0]])
+        return FreedomAxes(plane, np.column_stack([level, y, handedness * cross]))
 
 
 def local_axis_rotations(world, bones, axes_world, angles):

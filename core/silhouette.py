@@ -200,22 +200,22 @@ def _edge_owner_image(pixels, depth, edges, candidates, box, spacing, cells):
     nearest the camera (-1 where none passes, and at every other cell: nothing reads them)."""
     x0, y0, x1, y1 = box
     width, height = x1 - x0, y1 - y0
-    a, b = pixels[edges[candidates, 0]], pixels[edges[candidates, 1]]
+    read = np.zeros(height * width, bool)
+    read[cells] = True
+    ends = edges[candidates]
+    a, b = pixels[ends[:, 0]], pixels[ends[:, 1]]
     ab = b - a
     length = np.sqrt(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1])
     samples = np.floor(np.nan_to_num(length) / spacing).astype(np.int64) + 2
     edge_of = np.repeat(np.arange(len(candidates)), samples)
     starts = np.repeat(np.cumsum(samples) - samples, samples)
     t = (np.arange(len(edge_of)) - starts) / (samples[edge_of] - 1)
-    points = a[edge_of] + t[:, None] * ab[edge_of]
-    ix = np.floor(points[:, 0]).astype(np.int64) - x0
-    iy = np.floor(points[:, 1]).astype(np.int64) - y0
-    read = np.zeros(height * width, bool)
-    read[cells] = True
+    ix = np.floor(a[:, 0][edge_of] + t * ab[:, 0][edge_of]).astype(np.int64) - x0
+    iy = np.floor(a[:, 1][edge_of] + t * ab[:, 1][edge_of]).astype(np.int64) - y0
     inside = (ix >= 0) & (ix < width) & (iy >= 0) & (iy < height)
     inside[inside] = read[iy[inside] * width + ix[inside]]
     cell, edge_of, t = iy[inside] * width + ix[inside], edge_of[inside], t[inside]
-    z = depth[edges[candidates, 0]][edge_of] * (1 - t) + depth[edges[candidates, 1]][edge_of] * t
+    z = depth[ends[:, 0]][edge_of] * (1 - t) + depth[ends[:, 1]][edge_of] * t
     finite = np.isfinite(z)
     cell, edge_of, z = cell[finite], edge_of[finite], z[finite]
     order = np.lexsort((z, cell))  # by cell, nearest first

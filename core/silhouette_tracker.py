@@ -343,6 +343,7 @@ class _FrameFit:
         self.P = np.diag([settings.scale, settings.scale, 1.0]) @ P
         frame = _matrix(subject_frame)
         self.plane_axes = frame[:3, :3] / np.linalg.norm(frame[:3, :3], axis=0)
+        self._handedness = np.sign(np.linalg.det(self.plane_axes))
         self.side_on = side_on
         self.origin = frame[:3, 3]
         self.freedoms = freedoms_of(model, settings)
@@ -362,7 +363,8 @@ class _FrameFit:
         for seen, axes in self._axes_seen:
             if seen is world:
                 return axes
-        axes = FreedomAxes.heading(self.plane_axes, root_rotation(self.model, world) @ self.side_on.T)
+        axes = FreedomAxes.heading(self.plane_axes, root_rotation(self.model, world) @ self.side_on.T,
+                                   self._handedness)
         self._axes_seen = [(world, axes)] + self._axes_seen[:3]
         return axes
 
@@ -606,7 +608,7 @@ def _pin_arrays(pins, scale):
 def root_rotation(model, world):
     """(3, 3) the root's world rotation without its scale."""
     frame = world[model.root_frames[0], :3, :3]
-    return frame / np.linalg.norm(frame, axis=0)
+    return frame / np.sqrt(np.add.reduce(frame * frame, axis=0))    # np.linalg.norm(axis=0)'s arithmetic
 
 
 def _in_plane_angles(world, lengths, axes):
