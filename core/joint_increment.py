@@ -271,6 +271,9 @@ class LimitTest:
         self.start = np.zeros((len(self.free), 3))
         rows = np.flatnonzero(self.checked)
         self.start[rows] = self._euler(_unit(start_basis[rows, :3, :3]), rows)
+        # what each bone's angles may exceed their limits by: as much as at the start
+        self.allowed = (np.maximum(self.low - self.start, 0) + np.maximum(self.start - self.high, 0)) + 1e-12
+        self.locked = ~self.free
 
     def _euler(self, rotations, bones):
         """Euler angles (..., 3) of the bones' rotations (..., len(bones), 3, 3) in their orders."""
@@ -309,13 +312,12 @@ class LimitTest:
         bad = np.zeros(len(bones), bool)
         rows = np.flatnonzero(self.checked[bones])
         chosen = bones[rows]
-        before = self.start[chosen]
         after = self._euler(_unit(bases[rows, :3, :3]), chosen)
-        locked_moved = np.any((np.abs(after - before) > 1e-9) & ~self.free[chosen], axis=1)
         low, high = self.low[chosen], self.high[chosen]
-        excess_before = np.maximum(low - before, 0) + np.maximum(before - high, 0)
-        excess_after = np.maximum(low - after, 0) + np.maximum(after - high, 0)
-        bad[rows] = locked_moved | np.any(excess_after > excess_before + 1e-12, axis=1)
+        breaks = ((np.abs(after - self.start[chosen]) > 1e-9) & self.locked[chosen]
+                  | ((np.maximum(low - after, 0) + np.maximum(after - high, 0)) > self.allowed[chosen]))
+        # any of the three axes, without a reduction over short rows
+        bad[rows] = breaks[:, 0] | breaks[:, 1] | breaks[:, 2]
         return bad
 
 
