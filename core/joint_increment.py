@@ -215,23 +215,26 @@ class SkinnedPoints:
         model, freedoms = self.model, self.freedoms
         axes = FreedomAxes.of(axes)
         position = points.sum(axis=1) if position is None else position        # (n, 3)
-        n = len(position)
-        columns = []
-        if len(freedoms.bones):
+        n, count = len(position), len(freedoms.bones)
+        velocity = np.empty((n, freedoms.size, 3))    # each freedom's world velocity of each point
+        if count:
             # per point the first moment of each freedom's subtree, less its mass times the head
             first = np.bincount(self.cell, points.ravel(), minlength=self.size).reshape(n * 3, -1) @ self.subtree
             heads = world[freedoms.bones, :3, 3]                               # (R, 3)
             arm = first.reshape(n, 3, -1) - self.mass[:, None] * heads.T         # (n, 3, R)
-            columns.append(_cross(axes.body[:, freedoms.axes], arm.transpose(1, 0, 2)))
+            _cross_into(velocity[:, :count], axes.body[:, freedoms.axes], arm.transpose(1, 0, 2))
+        column = count
         if freedoms.translate:
-            columns.append(np.broadcast_to(axes.plane[:, :2].T, (n, 2, 3)))
+            velocity[:, column:column + 2] = axes.plane[:, :2].T
+            column += 2
         if freedoms.depth:
-            columns.append(np.broadcast_to(axes.plane[:, 2], (n, 1, 3)))
+            velocity[:, column] = axes.plane[:, 2]
+            column += 1
         arm = position - world[model.root_frames[0], :3, 3]
         for used, axis in ((freedoms.tilt, axes.body[:, 2]), (freedoms.yaw, axes.plane[:, 1])):
             if used:
-                columns.append(_cross(axis, arm.T)[:, None])
-        velocity = np.concatenate(columns, axis=1)                              # (n, N, 3)
+                _cross_into(velocity[:, column], axis, arm.T)
+                column += 1
         homogeneous = position @ P[:, :3].T + P[:, 3]
         w = homogeneous[:, 2:]
         rate = (velocity.reshape(-1, 3) @ P[:, :3].T).reshape(velocity.shape)   # (n, N, 3)
@@ -240,10 +243,12 @@ class SkinnedPoints:
                 (rate[:, :, 1] * w - homogeneous[:, 1:2] * rate[:, :, 2]) / square)
 
 
-def _cross(a, b):
-    """a x b for component-first arrays (3, ...), broadcast, as (..., 3): np.cross's products
-    written out, without its per-call cost."""
-    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]], axis=-1)
+def _cross_into(out, a, b):
+    """a x b for component-first arrays (3, ...), broadcast, written into out (..., 3): np.cross's
+    products written out, without its per-call cost or a stacked copy."""
+    out[..., 0] = a[1] * b[2] - a[2] * b[1]
+    out[..., 1] = a[2] * b[0] - a[0] * b[2]
+    out[..., 2] = a[0] * b[1] - a[1] * b[0]
 
 
 class LimitTest:

@@ -246,10 +246,12 @@ class _Linearization:
         use_m = self.tracked & (np.abs(r_m) <= settings.outlier_px)
         outline = fit.field.outline
         if len(self.xy) and len(outline):
-            d2 = (self.xy ** 2).sum(axis=1)[None] - 2.0 * outline @ self.xy.T
+            # sums of two squares written out (the same as .sum(axis=1) and np.linalg.norm's)
+            x, y = self.xy[:, 0], self.xy[:, 1]
+            d2 = (x * x + y * y)[None] - 2.0 * outline @ self.xy.T
             nearest = np.argmin(d2, axis=1)
             offset = self.xy[nearest] - outline                                # (m, 2)
-            r_s = np.linalg.norm(offset, axis=1)
+            r_s = np.sqrt(offset[:, 0] * offset[:, 0] + offset[:, 1] * offset[:, 1])
             use_s = self.tracked[nearest] & (r_s <= settings.outlier_px)
             self._direction = offset / np.maximum(r_s, 1e-9)[:, None]
         else:
