@@ -151,22 +151,23 @@ def apply_increment(model, basis, world, freedoms, delta, axes, rotated=None):
     return _with_followers(model, old_basis, basis, world, rigid)
 
 
+_IDENTITY = np.eye(4)
+_IDENTITY.setflags(write=False)
+
+
 def _with_followers(model, old_basis, basis, old_world, rigid):
     """Forward kinematics of the new basis with the world motion `rigid` applied above every
     Blender root; followers are carried by their tracker parent's motion (keeping any rotation
     of their own in `basis`)."""
-    roots = model.root_frames
-    slot = {int(r): k for k, r in enumerate(roots)}
-    follower = np.zeros(len(basis), bool)
-    follower[model.followers] = True
-    if not np.array_equal(rigid, np.eye(4)):
+    roots, followers = model.root_frames, model.followers
+    if not (rigid == _IDENTITY).all():
         for k, root in enumerate(roots):
-            if not follower[root]:
+            if root not in followers:
                 inverse = model.inverse_root_rest[k]
                 basis[root] = inverse @ rigid @ np.linalg.inv(inverse) @ basis[root]
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
-    if len(model.followers):
-        followers = model.followers
+    if len(followers):
+        slot = {int(r): k for k, r in enumerate(roots)}
         parents = model.parents[followers]
         motion = world[parents] @ np.linalg.inv(old_world[parents])
         own = np.linalg.inv(old_basis[followers]) @ basis[followers]

@@ -17,7 +17,8 @@ def axis_angle_matrix(axis, angle):
     """3x3 rotation by `angle` radians about the unit `axis` (Rodrigues)."""
     x, y, z = axis
     c, s = np.cos(angle), np.sin(angle)
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    k = np.zeros((3, 3))       # filled in place: np.array of nested scalars is slow
+    k[0, 1], k[0, 2], k[1, 0], k[1, 2], k[2, 0], k[2, 1] = -z, y, z, -x, -y, x
     return np.eye(3) + s * k + (1 - c) * (k @ k)
 
 

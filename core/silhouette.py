@@ -231,7 +231,8 @@ def _snap(outline, edge, pixels, edges):
     (-1: none) and the foot on it; (-1, any) where the window holds none."""
     centre = outline + 0.5
     owned = edge >= 0
-    a, b = pixels[edges[edge[owned], 0]], pixels[edges[edge[owned], 1]]
+    ends = edges[edge[owned]]
+    a, b = pixels[ends[:, 0]], pixels[ends[:, 1]]
     ab = b - a
     centres = centre[np.nonzero(owned)[0]]
     length2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]

@@ -34,9 +34,11 @@ class SubjectField:
         cx, cy = np.minimum(np.maximum(x, 0), w - 1.001), np.minimum(np.maximum(y, 0), h - 1.001)
         x0, y0 = np.floor(cx).astype(np.int64), np.floor(cy).astype(np.int64)
         fx, fy = (cx - x0)[:, None], (cy - y0)[:, None]
-        field, cell, rest_x = self.sdf.reshape(-1, 3), y0 * w + x0, 1 - fx
-        top = field[cell] * rest_x + field[cell + 1] * fx
-        bottom = field[cell + w] * rest_x + field[cell + w + 1] * fx
+        # the four neighbours' (distance, d/dx, d/dy) in one gather
+        corners = self.sdf.reshape(-1, 3)[(y0 * w + x0)[:, None] + np.array([0, 1, w, w + 1])]   # (n, 4, 3)
+        rest_x = 1 - fx
+        top = corners[:, 0] * rest_x + corners[:, 1] * fx
+        bottom = corners[:, 2] * rest_x + corners[:, 3] * fx
         value = top * (1 - fy) + bottom * fy
         beyond = np.hypot(x - cx, y - cy)
         return value[:, 0] + beyond, np.ascontiguousarray(value[:, 1:])
