@@ -146,7 +146,8 @@ def covering_triangles(triangles_2d, closed, areas=None):
     if not closed:
         return triangles_2d
     positive = (signed_areas(triangles_2d) if areas is None else areas) > 0
-    return triangles_2d[positive] if 2 * np.count_nonzero(positive) <= len(positive) else triangles_2d[~positive]
+    chosen = positive if 2 * np.count_nonzero(positive) <= len(positive) else ~positive
+    return np.compress(chosen, triangles_2d, axis=0)
 
 
 def silhouette_edges(areas, faces, open_edge):
@@ -166,7 +167,7 @@ def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, s
     closed: the mesh is closed and consistently oriented (TrackerModel.closed).
     """
     box = bounding_box(pixels, shape, margin=snap_radius + 2)
-    projected = pixels[triangles]
+    projected = np.take(pixels, triangles, axis=0)     # np.take: row gathers by fancy index are slow
     areas = signed_areas(projected)
     mask = rasterize(covering_triangles(projected, closed, areas), shape, box)
     outline = outer_outline(mask, box[:2])
@@ -179,7 +180,8 @@ def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, s
     chosen, t = _snap(outline, owner[windows], pixels, edges)
     keep = chosen >= 0
     chosen, t = chosen[keep], t[keep]
-    a, b = pixels[edges[chosen, 0]], pixels[edges[chosen, 1]]
+    ends = np.take(edges, chosen, axis=0)
+    a, b = np.take(pixels, ends[:, 0], axis=0), np.take(pixels, ends[:, 1], axis=0)
     return ModelContour(chosen, t, a + t[:, None] * (b - a), mask, box)
 
 
@@ -202,16 +204,17 @@ def _edge_owner_image(pixels, depth, edges, candidates, box, spacing, cells):
     width, height = x1 - x0, y1 - y0
     read = np.zeros(height * width, bool)
     read[cells] = True
-    ends = edges[candidates]
-    a, b = pixels[ends[:, 0]], pixels[ends[:, 1]]
+    ends = np.take(edges, candidates, axis=0)
+    a, b = np.take(pixels, ends[:, 0], axis=0), np.take(pixels, ends[:, 1], axis=0)
     ab = b - a
     length = np.sqrt(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1])
     samples = np.floor(np.nan_to_num(length) / spacing).astype(np.int64) + 2
     edge_of = np.repeat(np.arange(len(candidates)), samples)
     starts = np.repeat(np.cumsum(samples) - samples, samples)
     t = (np.arange(len(edge_of)) - starts) / (samples[edge_of] - 1)
-    ix = np.floor(a[:, 0][edge_of] + t * ab[:, 0][edge_of]).astype(np.int64) - x0
-    iy = np.floor(a[:, 1][edge_of] + t * ab[:, 1][edge_of]).astype(np.int64) - y0
+    start, step = np.take(a, edge_of, axis=0), np.take(ab, edge_of, axis=0)
+    ix = np.floor(start[:, 0] + t * step[:, 0]).astype(np.int64) - x0
+    iy = np.floor(start[:, 1] + t * step[:, 1]).astype(np.int64) - y0
     inside = (ix >= 0) & (ix < width) & (iy >= 0) & (iy < height)
     inside[inside] = read[iy[inside] * width + ix[inside]]
     cell, edge_of, t = iy[inside] * width + ix[inside], edge_of[inside], t[inside]
@@ -231,10 +234,10 @@ def _snap(outline, edge, pixels, edges):
     (-1: none) and the foot on it; (-1, any) where the window holds none."""
     centre = outline + 0.5
     owned = edge >= 0
-    ends = edges[edge[owned]]
-    a, b = pixels[ends[:, 0]], pixels[ends[:, 1]]
+    ends = np.take(edges, edge[owned], axis=0)
+    a, b = np.take(pixels, ends[:, 0], axis=0), np.take(pixels, ends[:, 1], axis=0)
     ab = b - a
-    centres = centre[np.nonzero(owned)[0]]
+    centres = np.take(centre, np.nonzero(owned)[0], axis=0)
     length2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
     to_centre = centres - a
     with np.errstate(divide="ignore", invalid="ignore"):
