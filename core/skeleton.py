@@ -152,10 +152,11 @@ def forward_kinematics(skeleton, basis, root=None):
     top = np.eye(4) if root is None else np.asarray(root, np.float64)
     top = top if top.ndim == 3 else top[None]
     for roots, inner, parents in skeleton.kinematic_plan():
+        # np.take: fancy indexing along an axis costs several times more
         if len(roots):
-            world[:, roots] = top[:, None] @ local[:, roots]
+            world[:, roots] = top[:, None] @ np.take(local, roots, axis=1)
         if len(inner):
-            world[:, inner] = world[:, parents] @ local[:, inner]
+            world[:, inner] = np.take(world, parents, axis=1) @ np.take(local, inner, axis=1)
     return world if batched else world[0]
 
 
