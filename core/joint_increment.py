@@ -87,9 +87,12 @@ def local_axis_rotations(world, bones, axes_world, angles):
     """(..., R, 4, 4) local rotations: turning bone b's frame by `angle` about world axis a, for
     angles (..., R) (the bones' local axes are taken once for every level of angles)."""
     frames = world[bones, :3, :3]
-    frames = frames / np.sqrt((frames * frames).sum(axis=1, keepdims=True))
+    # sums of three squares written out, in the reductions' order (short-row reductions are slow)
+    frames = frames / np.sqrt(frames[:, 0:1] * frames[:, 0:1] + frames[:, 1:2] * frames[:, 1:2]
+                              + frames[:, 2:3] * frames[:, 2:3])
     local_axes = np.einsum("rji,rj->ri", frames, axes_world)
-    x, y, z = (local_axes / np.sqrt((local_axes * local_axes).sum(axis=1, keepdims=True))).T
+    x, y, z = local_axes.T
+    x, y, z = local_axes.T / np.sqrt(x * x + y * y + z * z)
     k = np.zeros((len(bones), 3, 3))
     k[:, 0, 1], k[:, 0, 2], k[:, 1, 0], k[:, 1, 2], k[:, 2, 0], k[:, 2, 1] = -z, y, z, -x, -y, x
     angles = np.asarray(angles, np.float64)[..., None, None]

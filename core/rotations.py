@@ -4,6 +4,8 @@ An order string lists axes in the order they are applied: 'XYZ' is Rz @ Ry @ Rx 
 is what Blender's Euler 'XYZ' and Acclaim's `axis XYZ` / `dof rx ry rz` mean.
 """
 
+import functools
+
 import numpy as np
 
 AXES = "XYZ"
@@ -41,8 +43,7 @@ def matrix_to_euler(matrices, order="XYZ"):
     a is set to 0 and c = atan2(-p R[i,j], R[j,j]).
     """
     matrices = np.asarray(matrices, np.float64)
-    i, j, k = (AXES.index(letter) for letter in order)
-    p = 1.0 if (j - i) % 3 == 1 else -1.0
+    i, j, k, p = _order_axes(order)
     sin_b = np.minimum(np.maximum(-p * matrices[..., k, i], -1.0), 1.0)     # np.clip's values, faster
     regular = np.sqrt(np.maximum(0.0, 1.0 - sin_b ** 2)) > 1e-9
     angles = np.zeros(matrices.shape[:-2] + (3,))
@@ -54,6 +55,13 @@ def matrix_to_euler(matrices, order="XYZ"):
         np.arctan2(-p * matrices[..., i, j], matrices[..., j, j]),
     )
     return angles
+
+
+@functools.lru_cache(maxsize=None)
+def _order_axes(order):
+    """An order's axes i, j, k (applied first to last) and p: +1 when cyclic, -1 otherwise."""
+    i, j, k = (AXES.index(letter) for letter in order)
+    return i, j, k, 1.0 if (j - i) % 3 == 1 else -1.0
 
 
 def matrix_to_quaternion(matrices):
