@@ -208,7 +208,9 @@ def _edge_owner_image(pixels, depth, edges, candidates, box, spacing, cells):
     a, b = np.take(pixels, ends[:, 0], axis=0), np.take(pixels, ends[:, 1], axis=0)
     ab = b - a
     length = np.sqrt(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1])
-    samples = np.floor(np.nan_to_num(length) / spacing).astype(np.int64) + 2
+    if not np.isfinite(length).all():       # rare: np.nan_to_num only then (it costs more than the rest)
+        length = np.nan_to_num(length)
+    samples = np.floor(length / spacing).astype(np.int64) + 2
     edge_of = np.repeat(np.arange(len(candidates)), samples)
     starts = np.repeat(np.cumsum(samples) - samples, samples)
     t = (np.arange(len(edge_of)) - starts) / (samples[edge_of] - 1)
@@ -245,10 +247,15 @@ def _snap(outline, edge, pixels, edges):
                         0.0, 1.0)
     off = a + along[:, None] * ab - centres
     distance = np.full(edge.shape, np.inf)
-    distance[owned] = np.nan_to_num(np.sqrt(off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]), nan=np.inf)
+    distance[owned] = _finite_or_inf(np.sqrt(off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]))
     t = np.zeros(edge.shape)
     t[owned] = along
     best = np.argmin(distance, axis=1)
     rows = np.arange(len(outline))
     found = np.isfinite(distance[rows, best])
     return np.where(found, edge[rows, best], -1), t[rows, best]
+
+
+def _finite_or_inf(values):
+    """np.nan_to_num(values, nan=np.inf), its cost paid only when a value is not finite."""
+    return values if np.isfinite(values).all() else np.nan_to_num(values, nan=np.inf)
