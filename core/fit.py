@@ -71,7 +71,7 @@ def silhouette_triangles(model, world, P):
     vertices = linear_blend_skinning(model.rest_vertices, model.skin, world @ model.inverse_rest,
                                      model.skeleton.deform)
     pixels, _ = project(P, vertices)
-    return covering_triangles(np.take(pixels, model.triangles, axis=0), model.closed)
+    return covering_triangles(pixels.take(model.triangles, axis=0), model.closed)
 
 
 def silhouette_of(model, world, P, shape, box=None):

@@ -110,7 +110,7 @@ def turned_bases(basis, world, freedoms, rows, angles, axes):
     bones = freedoms.bones[rows]
     local = local_axis_rotations(world, bones, FreedomAxes.of(axes).body[:, freedoms.axes[rows]].T, angles)
     if freedoms.distinct or len(np.unique(bones)) == len(bones):
-        return np.take(basis, bones, axis=0) @ local
+        return basis.take(bones, axis=0) @ local
     turned = np.broadcast_to(basis[bones], local.shape).copy()
     for row, bone in enumerate(bones):
         same = bones == bone
@@ -224,7 +224,7 @@ class SkinnedPoints:
         if count:
             # per point the first moment of each freedom's subtree, less its mass times the head
             first = np.bincount(self.cell, points.ravel(), minlength=self.size).reshape(n * 3, -1) @ self.subtree
-            heads = np.take(world, freedoms.bones, axis=0)[:, :3, 3]           # (R, 3)
+            heads = world.take(freedoms.bones, axis=0)[:, :3, 3]           # (R, 3)
             arm = first.reshape(n, 3, -1) - self.mass[:, None] * heads.T         # (n, 3, R)
             _cross_into(velocity[:, :count], axes.body[:, freedoms.axes], arm.transpose(1, 0, 2))
         column = count
@@ -286,14 +286,14 @@ class LimitTest:
 
     def _euler(self, rotations, bones):
         """Euler angles (..., 3) of the bones' rotations (..., len(bones), 3, 3) in their orders."""
-        permutation = np.take(self.permutation, bones, axis=0)
+        permutation = self.permutation.take(bones, axis=0)
         canonical = permutation @ rotations @ np.swapaxes(permutation, -1, -2)
-        return np.take(self.sign, bones, axis=0) * (np.swapaxes(permutation, -1, -2) @ matrix_to_euler(canonical, "XYZ")[..., None])[..., 0]
+        return self.sign.take(bones, axis=0) * (np.swapaxes(permutation, -1, -2) @ matrix_to_euler(canonical, "XYZ")[..., None])[..., 0]
 
     def _rotation(self, angles, bones):
         """Inverse of _euler."""
-        permutation = np.take(self.permutation, bones, axis=0)
-        canonical = euler_to_matrix(np.take(self.sign, bones, axis=0) * (permutation @ angles[..., None])[..., 0], "XYZ")
+        permutation = self.permutation.take(bones, axis=0)
+        canonical = euler_to_matrix(self.sign.take(bones, axis=0) * (permutation @ angles[..., None])[..., 0], "XYZ")
         return np.swapaxes(permutation, -1, -2) @ canonical @ permutation
 
     def held(self, bases, bones):
@@ -311,8 +311,8 @@ class LimitTest:
         chosen = bones[columns]
         part = bases[..., columns, :3, :3]
         scale = _column_norms(part)
-        angles = np.where(np.take(self.free, chosen, axis=0), self._euler(part / scale, chosen),
-                          np.take(self.start, chosen, axis=0))
+        angles = np.where(self.free.take(chosen, axis=0), self._euler(part / scale, chosen),
+                          self.start.take(chosen, axis=0))
         bases[..., columns, :3, :3] = self._rotation(angles, chosen) * scale
         return bases
 
@@ -322,10 +322,10 @@ class LimitTest:
         bad = np.zeros(len(bones), bool)
         rows = np.flatnonzero(self.checked[bones])
         chosen = bones[rows]
-        after = self._euler(_unit(np.take(bases, rows, axis=0)[:, :3, :3]), chosen)
-        low, high = np.take(self.low, chosen, axis=0), np.take(self.high, chosen, axis=0)
-        breaks = ((np.abs(after - np.take(self.start, chosen, axis=0)) > 1e-9) & np.take(self.locked, chosen, axis=0)
-                  | ((np.maximum(low - after, 0) + np.maximum(after - high, 0)) > np.take(self.allowed, chosen, axis=0)))
+        after = self._euler(_unit(bases.take(rows, axis=0)[:, :3, :3]), chosen)
+        low, high = self.low.take(chosen, axis=0), self.high.take(chosen, axis=0)
+        breaks = ((np.abs(after - self.start.take(chosen, axis=0)) > 1e-9) & self.locked.take(chosen, axis=0)
+                  | ((np.maximum(low - after, 0) + np.maximum(after - high, 0)) > self.allowed.take(chosen, axis=0)))
         # any of the three axes, without a reduction over short rows
         bad[rows] = breaks[:, 0] | breaks[:, 1] | breaks[:, 2]
         return bad

@@ -147,7 +147,7 @@ def covering_triangles(triangles_2d, closed, areas=None):
         return triangles_2d
     positive = (signed_areas(triangles_2d) if areas is None else areas) > 0
     chosen = positive if 2 * np.count_nonzero(positive) <= len(positive) else ~positive
-    return np.compress(chosen, triangles_2d, axis=0)
+    return triangles_2d.compress(chosen, axis=0)
 
 
 def silhouette_edges(areas, faces, open_edge):
@@ -167,7 +167,7 @@ def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, s
     closed: the mesh is closed and consistently oriented (TrackerModel.closed).
     """
     box = bounding_box(pixels, shape, margin=snap_radius + 2)
-    projected = np.take(pixels, triangles, axis=0)     # np.take: row gathers by fancy index are slow
+    projected = pixels.take(triangles, axis=0)     # np.take: row gathers by fancy index are slow
     areas = signed_areas(projected)
     mask = rasterize(covering_triangles(projected, closed, areas), shape, box)
     outline = outer_outline(mask, box[:2])
@@ -180,8 +180,8 @@ def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, s
     chosen, t = _snap(outline, owner[windows], pixels, edges)
     keep = chosen >= 0
     chosen, t = chosen[keep], t[keep]
-    ends = np.take(edges, chosen, axis=0)
-    a, b = np.take(pixels, ends[:, 0], axis=0), np.take(pixels, ends[:, 1], axis=0)
+    ends = edges.take(chosen, axis=0)
+    a, b = pixels.take(ends[:, 0], axis=0), pixels.take(ends[:, 1], axis=0)
     return ModelContour(chosen, t, a + t[:, None] * (b - a), mask, box)
 
 
@@ -204,8 +204,8 @@ def _edge_owner_image(pixels, depth, edges, candidates, box, spacing, cells):
     width, height = x1 - x0, y1 - y0
     read = np.zeros(height * width, bool)
     read[cells] = True
-    ends = np.take(edges, candidates, axis=0)
-    a, b = np.take(pixels, ends[:, 0], axis=0), np.take(pixels, ends[:, 1], axis=0)
+    ends = edges.take(candidates, axis=0)
+    a, b = pixels.take(ends[:, 0], axis=0), pixels.take(ends[:, 1], axis=0)
     ab = b - a
     length = np.sqrt(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1])
     if not np.isfinite(length).all():       # rare: np.nan_to_num only then (it costs more than the rest)
@@ -214,7 +214,7 @@ def _edge_owner_image(pixels, depth, edges, candidates, box, spacing, cells):
     edge_of = np.repeat(np.arange(len(candidates)), samples)
     starts = np.repeat(np.cumsum(samples) - samples, samples)
     t = (np.arange(len(edge_of)) - starts) / (samples[edge_of] - 1)
-    start, step = np.take(a, edge_of, axis=0), np.take(ab, edge_of, axis=0)
+    start, step = a.take(edge_of, axis=0), ab.take(edge_of, axis=0)
     ix = np.floor(start[:, 0] + t * step[:, 0]).astype(np.int64) - x0
     iy = np.floor(start[:, 1] + t * step[:, 1]).astype(np.int64) - y0
     inside = (ix >= 0) & (ix < width) & (iy >= 0) & (iy < height)
@@ -236,10 +236,10 @@ def _snap(outline, edge, pixels, edges):
     (-1: none) and the foot on it; (-1, any) where the window holds none."""
     centre = outline + 0.5
     owned = edge >= 0
-    ends = np.take(edges, edge[owned], axis=0)
-    a, b = np.take(pixels, ends[:, 0], axis=0), np.take(pixels, ends[:, 1], axis=0)
+    ends = edges.take(edge[owned], axis=0)
+    a, b = pixels.take(ends[:, 0], axis=0), pixels.take(ends[:, 1], axis=0)
     ab = b - a
-    centres = np.take(centre, np.nonzero(owned)[0], axis=0)
+    centres = centre.take(np.nonzero(owned)[0], axis=0)
     length2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
     to_centre = centres - a
     with np.errstate(divide="ignore", invalid="ignore"):

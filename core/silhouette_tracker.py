@@ -190,11 +190,11 @@ class _OutlinePoints:
         self.component = model.components[bones]
         self.tracked = fit.tracked_component[self.component]
         # row gathers by np.take (fancy indexing of rows is several times slower)
-        ends = np.take(model.edges, edge, axis=0)                           # (n, 2)
-        self.joints = np.take(model.skin.joints, ends, axis=0).reshape(len(edge), -1)     # (n, 2K)
+        ends = model.edges.take(edge, axis=0)                           # (n, 2)
+        self.joints = model.skin.joints.take(ends, axis=0).reshape(len(edge), -1)     # (n, 2K)
         share = np.stack([1 - t, t], axis=1)[:, :, None]
-        self.coefficients = (np.take(model.weights, ends, axis=0) * share).reshape(len(edge), -1)
-        self.rest = np.repeat(np.take(model.rest_vertices, ends, axis=0), model.skin.joints.shape[1], axis=1)   # (n, 2K, 3)
+        self.coefficients = (model.weights.take(ends, axis=0) * share).reshape(len(edge), -1)
+        self.rest = np.repeat(model.rest_vertices.take(ends, axis=0), model.skin.joints.shape[1], axis=1)   # (n, 2K, 3)
         self.skinned = SkinnedPoints(model, fit.freedoms, self.joints, self.coefficients)
 
 
@@ -213,7 +213,7 @@ class _Linearization:
         # each point's influences' (3, 4) rows are gathered (np.take) from one contiguous (J, 12) array
         rows = np.ascontiguousarray(skinning[:, :3, :]).reshape(len(skinning), 12)
         if outline_of is None:
-            blended = np.einsum("vk,vki->vi", model.weights, np.take(rows, model.skin.joints, axis=0)).reshape(-1, 3, 4)
+            blended = np.einsum("vk,vki->vi", model.weights, rows.take(model.skin.joints, axis=0)).reshape(-1, 3, 4)
             vertices = np.einsum("vij,vj->vi", blended[:, :, :3], model.rest_vertices) + blended[:, :, 3]
             pixels, depth = project(fit.P, vertices)
             contour = model_contour(pixels, depth, model.triangles, model.edges, model.edge_faces,
@@ -231,7 +231,7 @@ class _Linearization:
         outline = self.outline
         self.component, self.tracked = outline.component, outline.tracked
         joints = outline.joints
-        influence = np.take(rows, joints, axis=0).reshape(joints.shape + (3, 4))
+        influence = rows.take(joints, axis=0).reshape(joints.shape + (3, 4))
         moved = np.einsum("nmij,nmj->nmi", influence[..., :3], outline.rest) + influence[..., 3]
         points = moved * outline.coefficients[:, :, None]
         position = points.sum(axis=1)
@@ -251,7 +251,7 @@ class _Linearization:
             x, y = self.xy[:, 0], self.xy[:, 1]
             d2 = (x * x + y * y)[None] - 2.0 * outline @ self.xy.T
             nearest = np.argmin(d2, axis=1)
-            offset = np.take(self.xy, nearest, axis=0) - outline               # (m, 2)
+            offset = self.xy.take(nearest, axis=0) - outline               # (m, 2)
             r_s = np.sqrt(offset[:, 0] * offset[:, 0] + offset[:, 1] * offset[:, 1])
             use_s = self.tracked[nearest] & (r_s <= settings.outlier_px)
             self._direction = offset / np.maximum(r_s, 1e-9)[:, None]
@@ -280,11 +280,11 @@ class _Linearization:
                                                       self._position)
             # the residuals' rows: each used point's two image rates weighed by the field's
             # gradient (model points) or the offset's direction (subject samples)
-            grad, near = np.compress(self.use_m, self._grad, axis=0), self.nearest[self.use_s]
-            rows_m = (grad[:, 0, None] * np.compress(self.use_m, jx, axis=0)
-                      + grad[:, 1, None] * np.compress(self.use_m, jy, axis=0))
-            direction = np.compress(self.use_s, self._direction, axis=0)
-            rows_s = direction[:, 0, None] * np.take(jx, near, axis=0) + direction[:, 1, None] * np.take(jy, near, axis=0)
+            grad, near = self._grad.compress(self.use_m, axis=0), self.nearest[self.use_s]
+            rows_m = (grad[:, 0, None] * jx.compress(self.use_m, axis=0)
+                      + grad[:, 1, None] * jy.compress(self.use_m, axis=0))
+            direction = self._direction.compress(self.use_s, axis=0)
+            rows_s = direction[:, 0, None] * jx.take(near, axis=0) + direction[:, 1, None] * jy.take(near, axis=0)
             terms = [(self.r_m[self.use_m], rows_m), (self.r_s[self.use_s], rows_s)]
             if self._pins is not None:
                 terms.append((self._pins, self._pin_rows(fit)))

@@ -154,9 +154,9 @@ def forward_kinematics(skeleton, basis, root=None):
     for roots, inner, parents in skeleton.kinematic_plan():
         # np.take: fancy indexing along an axis costs several times more
         if len(roots):
-            world[:, roots] = top[:, None] @ np.take(local, roots, axis=1)
+            world[:, roots] = top[:, None] @ local.take(roots, axis=1)
         if len(inner):
-            world[:, inner] = np.take(world, parents, axis=1) @ np.take(local, inner, axis=1)
+            world[:, inner] = world.take(parents, axis=1) @ local.take(inner, axis=1)
     return world if batched else world[0]
 
 

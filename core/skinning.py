@@ -66,7 +66,7 @@ def linear_blend_skinning(rest_vertices, skin, matrices, deform=None):
     weights, weighted = skin.normalized(deform)
     # the influences' matrices gathered as rows of one contiguous (..., 16) array (faster, the same sums)
     rows = np.ascontiguousarray(matrices, np.float64).reshape(len(matrices), 16)
-    blended = np.einsum("vk,vki->vi", weights, np.take(rows, skin.joints, axis=0)).reshape(-1, 4, 4)  # (V, 4, 4)
+    blended = np.einsum("vk,vki->vi", weights, rows.take(skin.joints, axis=0)).reshape(-1, 4, 4)  # (V, 4, 4)
     posed = np.einsum("vij,vj->vi", blended[:, :3, :3], rest_vertices) + blended[:, :3, 3]
     posed[~weighted] = rest_vertices[~weighted]
     return posed

@@ -35,7 +35,7 @@ class SubjectField:
         x0, y0 = np.floor(cx).astype(np.int64), np.floor(cy).astype(np.int64)
         fx, fy = (cx - x0)[:, None], (cy - y0)[:, None]
         # the four neighbours' (distance, d/dx, d/dy) in one gather
-        corners = np.take(self.sdf.reshape(-1, 3), (y0 * w + x0)[:, None] + np.array([0, 1, w, w + 1]), axis=0)
+        corners = self.sdf.reshape(-1, 3).take((y0 * w + x0)[:, None] + np.array([0, 1, w, w + 1]), axis=0)
         rest_x = 1 - fx
         top = corners[:, 0] * rest_x + corners[:, 1] * fx
         bottom = corners[:, 2] * rest_x + corners[:, 3] * fx
