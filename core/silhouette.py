@@ -58,8 +58,7 @@ def rasterize(triangles_2d, shape, box=None):
     rows_per = np.where(ys[2] > ys[0], np.maximum(last - first + 1, 0), 0)
     # one span per triangle and pixel row it covers
     owner = np.repeat(np.arange(len(first)), rows_per)
-    starts = np.repeat(np.cumsum(rows_per) - rows_per, rows_per)
-    rows = first[owner] + np.arange(len(owner)) - starts
+    rows = np.repeat(first - (np.cumsum(rows_per) - rows_per), rows_per) + np.arange(len(owner))
     y = rows + 0.5
     ax, bx, cx, ay, by, cy = (corner[owner] for corner in (*xs, *ys))
     x_long = _edge_x(ax, ay, cx, cy, y)
@@ -68,10 +67,10 @@ def rasterize(triangles_2d, shape, box=None):
                       np.where(upper, by, cy), y)
     left = np.ceil(np.minimum(x_long, x_short) - 0.5).astype(np.int64)
     right = np.floor(np.maximum(x_long, x_short) - 0.5).astype(np.int64)
-    left = np.maximum(left, 0)
-    right = np.minimum(right, width - 1)
-    keep = left <= right
-    rows, left, right = rows[keep], left[keep], right[keep]
+    # an empty span (left > right, or outside the box) gets right = left - 1: its +1 and -1
+    # fall on one cell and cancel, so it needs no removing
+    left = np.minimum(np.maximum(left, 0), width)
+    right = np.maximum(np.minimum(right, width - 1), left - 1)
     stride = width + 1
     size = height * stride
     coverage = (np.bincount(rows * stride + left, minlength=size)
