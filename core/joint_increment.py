@@ -83,9 +83,10 @@ class FreedomAxes:
         return FreedomAxes(plane, np.column_stack([level, y, handedness * cross]))
 
 
-def local_axis_rotations(world, bones, axes_world, angles):
-    """(..., R, 4, 4) local rotations: turning bone b's frame by `angle` about world axis a, for
-    angles (..., R) (the bones' local axes are taken once for every level of angles)."""
+def axis_generators(world, bones, axes_world):
+    """(k, k @ k), each (R, 3, 3): the cross-product matrix of each world axis seen in its bone's
+    frame, and its square: all a turn about it needs but the angle (a step's halvings reuse
+    them)."""
     frames = world[bones, :3, :3]
     # sums of three squares written out, in the reductions' order (short-row reductions are slow)
     frames = frames / np.sqrt(frames[:, 0:1] * frames[:, 0:1] + frames[:, 1:2] * frames[:, 1:2]
@@ -95,20 +96,29 @@ def local_axis_rotations(world, bones, axes_world, angles):
     x, y, z = local_axes.T / np.sqrt(x * x + y * y + z * z)
     k = np.zeros((len(bones), 3, 3))
     k[:, 0, 1], k[:, 0, 2], k[:, 1, 0], k[:, 1, 2], k[:, 2, 0], k[:, 2, 1] = -z, y, z, -x, -y, x
+    return k, k @ k
+
+
+def local_axis_rotations(world, bones, axes_world, angles, generators=None):
+    """(..., R, 4, 4) local rotations: turning bone b's frame by `angle` about world axis a, for
+    angles (..., R) (the bones' local axes are taken once for every level of angles).
+    generators: axis_generators(world, bones, axes_world), when the caller has them."""
+    k, square = axis_generators(world, bones, axes_world) if generators is None else generators
     angles = np.asarray(angles, np.float64)[..., None, None]
     out = np.zeros(angles.shape[:-2] + (4, 4))
     out[..., 3, 3] = 1.0
-    out[..., :3, :3] = np.eye(3) + np.sin(angles) * k + (1 - np.cos(angles)) * (k @ k)
+    out[..., :3, :3] = np.eye(3) + np.sin(angles) * k + (1 - np.cos(angles)) * square
     return out
 
 
-def turned_bases(basis, world, freedoms, rows, angles, axes):
+def turned_bases(basis, world, freedoms, rows, angles, axes, generators=None):
     """(..., len(rows), 4, 4): the bases of the bones of rotation `rows` turned by `angles`
     (..., len(rows)) about the rows' body axes, without kinematics (a joint-limit test needs
     only the bones' own bases). A bone with two rows (leg abduction) has both composed on, in
-    row order, in the entries of each."""
+    row order, in the entries of each. generators: the rows' axis_generators, when the caller
+    has them."""
     bones = freedoms.bones[rows]
-    local = local_axis_rotations(world, bones, FreedomAxes.of(axes).body[:, freedoms.axes[rows]].T, angles)
+    local = local_axis_rotations(world, bones, row_axes(freedoms, rows, axes), angles, generators)
     if freedoms.distinct or len(np.unique(bones)) == len(bones):
         return basis.take(bones, axis=0) @ local
     turned = np.broadcast_to(basis[bones], local.shape).copy()
@@ -116,6 +126,11 @@ def turned_bases(basis, world, freedoms, rows, angles, axes):
         same = bones == bone
         turned[..., same, :, :] = turned[..., same, :, :] @ local[..., row:row + 1, :, :]
     return turned
+
+
+def row_axes(freedoms, rows, axes):
+    """(len(rows), 3) the world axes the rotation `rows` turn about (the body's)."""
+    return FreedomAxes.of(axes).body[:, freedoms.axes[rows]].T
 
 
 def rotated_basis(basis, world, freedoms, delta, axes):

@@ -43,7 +43,8 @@ import numpy as np
 from .components import COMPONENT_NAMES, LEFT_FORELEG, LEFT_HIND_LEG, RIGHT_FORELEG, RIGHT_HIND_LEG, TAIL
 from .errors import InputError
 from .fit import silhouette_triangles
-from .joint_increment import FreedomAxes, Freedoms, LimitTest, SkinnedPoints, apply_increment, point_jacobian, turned_bases
+from .joint_increment import (FreedomAxes, Freedoms, LimitTest, SkinnedPoints, apply_increment, axis_generators,
+                              point_jacobian, row_axes, turned_bases)
 from .metrics import silhouette_iou
 from .silhouette import bounding_box, model_contour, project, rasterize
 from .skeleton import forward_kinematics
@@ -468,15 +469,16 @@ class _FrameFit:
             # the whole step first; the bones it breaks a limit of get it and its halvings tested
             # (all at once), and each of their rows takes the largest that holds
             bones = self.freedoms.bones[rows]
-            turned, holds = self._turned_within_limits(basis, world, rows, delta[rows][None], axes, limits)
+            generators = axis_generators(world, bones, row_axes(self.freedoms, rows, axes))
+            turned, holds = self._turned_within_limits(basis, world, rows, delta[rows][None], axes, limits, generators)
             rotated[bones[holds[0]]] = turned[0, holds[0]]
             # a bone with two rows is tested whole
             broken = ~holds[0] if self.freedoms.distinct else np.isin(bones, bones[~holds[0]])
             if broken.any():
-                rows = rows[broken]
+                rows, generators = rows[broken], tuple(g[broken] for g in generators)
                 # the halvings (the whole step, level 0, is known to break: it is not turned again)
                 steps = delta[rows] * 0.5 ** np.arange(1, 5)[:, None]                  # (4, rows)
-                turned, holds = self._turned_within_limits(basis, world, rows, steps, axes, limits)
+                turned, holds = self._turned_within_limits(basis, world, rows, steps, axes, limits, generators)
                 level, column = holds.argmax(axis=0), np.arange(len(rows))
                 kept = holds[level, column]
                 delta[rows] = np.where(kept, steps[level, column], 0.0)
@@ -484,11 +486,12 @@ class _FrameFit:
         trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, axes, rotated)
         return trial_basis, trial_world, delta
 
-    def _turned_within_limits(self, basis, world, rows, steps, axes, limits):
+    def _turned_within_limits(self, basis, world, rows, steps, axes, limits, generators):
         """The bases of the rotation `rows` turned by `steps` (levels, rows), their locked
-        angles held, and whether each holds its limits (levels, rows)."""
+        angles held, and whether each holds its limits (levels, rows); generators: the rows'
+        axis_generators."""
         bones = self.freedoms.bones[rows]
-        turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, axes), bones)
+        turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, axes, generators), bones)
         tested = np.broadcast_to(bones, steps.shape).ravel()
         return turned, ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
 
