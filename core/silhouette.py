@@ -166,7 +166,7 @@ def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, s
     closed: the mesh is closed and consistently oriented (TrackerModel.closed).
     """
     box = bounding_box(pixels, shape, margin=snap_radius + 2)
-    projected = pixels.take(triangles, axis=0)     # np.take: row gathers by fancy index are slow
+    projected = pixels.take(triangles, axis=0)     # ndarray.take: row gathers by fancy index are slow
     areas = signed_areas(projected)
     mask = rasterize(covering_triangles(projected, closed, areas), shape, box)
     outline = outer_outline(mask, box[:2])
