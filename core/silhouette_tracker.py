@@ -190,7 +190,7 @@ class _OutlinePoints:
         self.edge, self.t, self.bones = edge, t, bones
         self.component = model.components[bones]
         self.tracked = fit.tracked_component[self.component]
-        # row gathers by np.take (fancy indexing of rows is several times slower)
+        # row gathers by ndarray.take (fancy indexing of rows is several times slower)
         ends = model.edges.take(edge, axis=0)                           # (n, 2)
         self.joints = model.skin.joints.take(ends, axis=0).reshape(len(edge), -1)     # (n, 2K)
         share = np.stack([1 - t, t], axis=1)[:, :, None]
@@ -211,7 +211,7 @@ class _Linearization:
         self.basis, self.world = basis, world
         model, settings, field_ = fit.model, fit.settings, fit.field
         skinning = world @ model.inverse_rest
-        # each point's influences' (3, 4) rows are gathered (np.take) from one contiguous (J, 12) array
+        # each point's influences' (3, 4) rows are gathered (ndarray.take) from one contiguous (J, 12) array
         rows = np.ascontiguousarray(skinning[:, :3, :]).reshape(len(skinning), 12)
         if outline_of is None:
             blended = np.einsum("vk,vki->vi", model.weights, rows.take(model.skin.joints, axis=0)).reshape(-1, 3, 4)
@@ -297,6 +297,7 @@ class _Linearization:
         return self._normal_equations
 
     def _pin_ends(self, fit):
+        """(p, 3) world positions of the pinned bone ends."""
         bones, tails, _ = fit.pins
         heads = self.world[bones, :3, 3]
         return heads + tails[:, None] * self.world[bones, :3, 1] * fit.model.skeleton.lengths[bones, None]

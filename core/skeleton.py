@@ -152,7 +152,7 @@ def forward_kinematics(skeleton, basis, root=None):
     top = np.eye(4) if root is None else np.asarray(root, np.float64)
     top = top if top.ndim == 3 else top[None]
     for roots, inner, parents in skeleton.kinematic_plan():
-        # np.take: fancy indexing along an axis costs several times more
+        # ndarray.take: fancy indexing along an axis costs several times more
         if len(roots):
             world[:, roots] = top[:, None] @ local.take(roots, axis=1)
         if len(inner):
