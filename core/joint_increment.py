@@ -11,6 +11,7 @@ bit-identical, as in PoseState; followers (IK paw bones) move rigidly with their
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -39,6 +40,11 @@ class Freedoms:
     def size(self):
         return len(self.bones) + 2 * self.translate + self.depth + self.tilt + self.yaw
 
+    @cached_property
+    def distinct(self):
+        """No bone has two rotations (leg abduction off): the steps' tests can go row by row."""
+        return len(np.unique(self.bones)) == len(self.bones)
+
 
 @dataclass(frozen=True)
 class FreedomAxes:
@@ -58,53 +64,73 @@ class FreedomAxes:
         return axes if isinstance(axes, FreedomAxes) else FreedomAxes(axes, axes)
 
     @staticmethod
-    def heading(plane, turn):
+    def heading(plane, turn, handedness=None):
         """The plane's axes with the body's turned about the plane's up axis as far as the world
         rotation `turn` (3, 3) turns the plane's forward axis round it (its heading; its tilt
-        and roll are left out, so the bones' axis stays level)."""
+        and roll are left out, so the bones' axis stays level). handedness: the sign of the
+        plane's determinant, when the caller keeps it."""
         x, y = plane[:, 0], plane[:, 1]
         forward = turn @ x
         level = forward - (forward @ y) * y
-        length = np.linalg.norm(level)
+        length = np.sqrt(level @ level)     # np.linalg.norm's arithmetic
         if length < 1e-9:                   # pointing straight up or down: no heading
             return FreedomAxes(plane, plane)
         level = level / length
-        side = np.sign(np.linalg.det(plane)) * np.cross(level, y)
-        return FreedomAxes(plane, np.column_stack([level, y, side]))
+        if handedness is None:
+            handedness = np.sign(np.linalg.det(plane))
+        cross = np.array([level[1] * y[2] - level[2] * y[1], level[2] * y[0] - level[0] * y[2],
+                          level[0] * y[1] - level[1] * y[0]])
+        return FreedomAxes(plane, np.column_stack([level, y, handedness * cross]))
 
 
-def local_axis_rotations(world, bones, axes_world, angles):
-    """(R, 4, 4) local rotations: turning bone b's frame by `angle` about world axis a."""
+def axis_generators(world, bones, axes_world):
+    """(k, k @ k), each (R, 3, 3): the cross-product matrix of each world axis seen in its bone's
+    frame, and its square: all a turn about it needs but the angle (a step's halvings reuse
+    them)."""
     frames = world[bones, :3, :3]
-    frames = frames / np.sqrt((frames * frames).sum(axis=1, keepdims=True))
+    # sums of three squares written out, in the reductions' order (short-row reductions are slow)
+    frames = frames / np.sqrt(frames[:, 0:1] * frames[:, 0:1] + frames[:, 1:2] * frames[:, 1:2]
+                              + frames[:, 2:3] * frames[:, 2:3])
     local_axes = np.einsum("rji,rj->ri", frames, axes_world)
-    x, y, z = (local_axes / np.sqrt((local_axes * local_axes).sum(axis=1, keepdims=True))).T
+    x, y, z = local_axes.T
+    x, y, z = local_axes.T / np.sqrt(x * x + y * y + z * z)
     k = np.zeros((len(bones), 3, 3))
     k[:, 0, 1], k[:, 0, 2], k[:, 1, 0], k[:, 1, 2], k[:, 2, 0], k[:, 2, 1] = -z, y, z, -x, -y, x
-    angles = np.asarray(angles, np.float64)[:, None, None]
-    out = np.zeros((len(bones), 4, 4))
-    out[:, 3, 3] = 1.0
-    out[:, :3, :3] = np.eye(3) + np.sin(angles) * k + (1 - np.cos(angles)) * (k @ k)
+    return k, k @ k
+
+
+def local_axis_rotations(world, bones, axes_world, angles, generators=None):
+    """(..., R, 4, 4) local rotations: turning bone b's frame by `angle` about world axis a, for
+    angles (..., R) (the bones' local axes are taken once for every level of angles).
+    generators: axis_generators(world, bones, axes_world), when the caller has them."""
+    k, square = axis_generators(world, bones, axes_world) if generators is None else generators
+    angles = np.asarray(angles, np.float64)[..., None, None]
+    out = np.zeros(angles.shape[:-2] + (4, 4))
+    out[..., 3, 3] = 1.0
+    out[..., :3, :3] = np.eye(3) + np.sin(angles) * k + (1 - np.cos(angles)) * square
     return out
 
 
-def turned_bases(basis, world, freedoms, rows, angles, axes):
+def turned_bases(basis, world, freedoms, rows, angles, axes, generators=None):
     """(..., len(rows), 4, 4): the bases of the bones of rotation `rows` turned by `angles`
     (..., len(rows)) about the rows' body axes, without kinematics (a joint-limit test needs
     only the bones' own bases). A bone with two rows (leg abduction) has both composed on, in
-    row order, in the entries of each."""
+    row order, in the entries of each. generators: the rows' axis_generators, when the caller
+    has them."""
     bones = freedoms.bones[rows]
-    angles = np.asarray(angles, np.float64)
-    axes = np.broadcast_to(FreedomAxes.of(axes).body[:, freedoms.axes[rows]].T, angles.shape + (3,))
-    local = local_axis_rotations(world, np.broadcast_to(bones, angles.shape).ravel(), axes.reshape(-1, 3),
-                                 angles.ravel()).reshape(angles.shape + (4, 4))
-    if len(np.unique(bones)) == len(bones):
-        return basis[bones] @ local
+    local = local_axis_rotations(world, bones, row_axes(freedoms, rows, axes), angles, generators)
+    if freedoms.distinct or len(np.unique(bones)) == len(bones):
+        return basis.take(bones, axis=0) @ local
     turned = np.broadcast_to(basis[bones], local.shape).copy()
     for row, bone in enumerate(bones):
         same = bones == bone
         turned[..., same, :, :] = turned[..., same, :, :] @ local[..., row:row + 1, :, :]
     return turned
+
+
+def row_axes(freedoms, rows, axes):
+    """(len(rows), 3) the world axes the rotation `rows` turn about (the body's)."""
+    return FreedomAxes.of(axes).body[:, freedoms.axes[rows]].T
 
 
 def rotated_basis(basis, world, freedoms, delta, axes):
@@ -143,22 +169,23 @@ def apply_increment(model, basis, world, freedoms, delta, axes, rotated=None):
     return _with_followers(model, old_basis, basis, world, rigid)
 
 
+_IDENTITY = np.eye(4)
+_IDENTITY.setflags(write=False)
+
+
 def _with_followers(model, old_basis, basis, old_world, rigid):
     """Forward kinematics of the new basis with the world motion `rigid` applied above every
     Blender root; followers are carried by their tracker parent's motion (keeping any rotation
     of their own in `basis`)."""
-    roots = model.root_frames
-    slot = {int(r): k for k, r in enumerate(roots)}
-    follower = np.zeros(len(basis), bool)
-    follower[model.followers] = True
-    if not np.array_equal(rigid, np.eye(4)):
+    roots, followers = model.root_frames, model.followers
+    if not (rigid == _IDENTITY).all():
         for k, root in enumerate(roots):
-            if not follower[root]:
+            if root not in followers:
                 inverse = model.inverse_root_rest[k]
                 basis[root] = inverse @ rigid @ np.linalg.inv(inverse) @ basis[root]
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
-    if len(model.followers):
-        followers = model.followers
+    if len(followers):
+        slot = {int(r): k for k, r in enumerate(roots)}
         parents = model.parents[followers]
         motion = world[parents] @ np.linalg.inv(old_world[parents])
         own = np.linalg.inv(old_basis[followers]) @ basis[followers]
@@ -199,40 +226,48 @@ class SkinnedPoints:
     def jacobian(self, world, axes, points, P, position=None):
         """(n, 2, N) derivative of the points' pixels at `points` (n, M, 3); position: their
         sums over M when the caller has them."""
+        return np.stack(self.image_rates(world, axes, points, P, position), axis=1)
+
+    def image_rates(self, world, axes, points, P, position=None):
+        """The Jacobian's two rows apart, each (n, N) and contiguous: d pixel x, d pixel y (a
+        fit weighs them per point, without the (n, 2, N) array's strides)."""
         model, freedoms = self.model, self.freedoms
         axes = FreedomAxes.of(axes)
         position = points.sum(axis=1) if position is None else position        # (n, 3)
-        n = len(position)
-        columns = []
-        if len(freedoms.bones):
+        n, count = len(position), len(freedoms.bones)
+        velocity = np.empty((n, freedoms.size, 3))    # each freedom's world velocity of each point
+        if count:
             # per point the first moment of each freedom's subtree, less its mass times the head
             first = np.bincount(self.cell, points.ravel(), minlength=self.size).reshape(n * 3, -1) @ self.subtree
-            heads = world[freedoms.bones, :3, 3]                               # (R, 3)
+            heads = world.take(freedoms.bones, axis=0)[:, :3, 3]           # (R, 3)
             arm = first.reshape(n, 3, -1) - self.mass[:, None] * heads.T         # (n, 3, R)
-            columns.append(_cross(axes.body[:, freedoms.axes], arm.transpose(1, 0, 2)))
+            _cross_into(velocity[:, :count], axes.body[:, freedoms.axes], arm.transpose(1, 0, 2))
+        column = count
         if freedoms.translate:
-            columns.append(np.broadcast_to(axes.plane[:, :2].T, (n, 2, 3)))
+            velocity[:, column:column + 2] = axes.plane[:, :2].T
+            column += 2
         if freedoms.depth:
-            columns.append(np.broadcast_to(axes.plane[:, 2], (n, 1, 3)))
+            velocity[:, column] = axes.plane[:, 2]
+            column += 1
         arm = position - world[model.root_frames[0], :3, 3]
         for used, axis in ((freedoms.tilt, axes.body[:, 2]), (freedoms.yaw, axes.plane[:, 1])):
             if used:
-                columns.append(_cross(axis, arm.T)[:, None])
-        velocity = np.concatenate(columns, axis=1)                              # (n, N, 3)
+                _cross_into(velocity[:, column], axis, arm.T)
+                column += 1
         homogeneous = position @ P[:, :3].T + P[:, 3]
         w = homogeneous[:, 2:]
         rate = (velocity.reshape(-1, 3) @ P[:, :3].T).reshape(velocity.shape)   # (n, N, 3)
-        jac = np.empty(velocity.shape[:2] + (2,))
         square = w ** 2
-        for k in (0, 1):
-            jac[:, :, k] = (rate[:, :, k] * w - homogeneous[:, k:k + 1] * rate[:, :, 2]) / square
-        return np.transpose(jac, (0, 2, 1))
+        return ((rate[:, :, 0] * w - homogeneous[:, 0:1] * rate[:, :, 2]) / square,
+                (rate[:, :, 1] * w - homogeneous[:, 1:2] * rate[:, :, 2]) / square)
 
 
-def _cross(a, b):
-    """a x b for component-first arrays (3, ...), broadcast, as (..., 3): np.cross's products
-    written out, without its per-call cost."""
-    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]], axis=-1)
+def _cross_into(out, a, b):
+    """a x b for component-first arrays (3, ...), broadcast, written into out (..., 3): np.cross's
+    products written out, without its per-call cost or a stacked copy."""
+    out[..., 0] = a[1] * b[2] - a[2] * b[1]
+    out[..., 1] = a[2] * b[0] - a[0] * b[2]
+    out[..., 2] = a[0] * b[1] - a[1] * b[0]
 
 
 class LimitTest:
@@ -251,6 +286,7 @@ class LimitTest:
         self.free = skeleton.free_axes
         self.low, self.high = skeleton.limits[:, :, 0], skeleton.limits[:, :, 1]
         self.checked = ~self.free.all(axis=1) | np.isfinite(self.low).any(axis=1) | np.isfinite(self.high).any(axis=1)
+        self.hinged = self.checked & ~self.free.all(axis=1)      # a locked axis and a free one
         # per bone: P maps its order's first, second, third axis to x, y, z; sign -1 when odd
         axes = np.array([[AXES.index(letter) for letter in order] for order in skeleton.euler_orders])
         self.permutation = np.zeros((len(axes), 3, 3))
@@ -259,17 +295,20 @@ class LimitTest:
         self.start = np.zeros((len(self.free), 3))
         rows = np.flatnonzero(self.checked)
         self.start[rows] = self._euler(_unit(start_basis[rows, :3, :3]), rows)
+        # what each bone's angles may exceed their limits by: as much as at the start
+        self.allowed = (np.maximum(self.low - self.start, 0) + np.maximum(self.start - self.high, 0)) + 1e-12
+        self.locked = ~self.free
 
     def _euler(self, rotations, bones):
         """Euler angles (..., 3) of the bones' rotations (..., len(bones), 3, 3) in their orders."""
-        permutation = self.permutation[bones]
+        permutation = self.permutation.take(bones, axis=0)
         canonical = permutation @ rotations @ np.swapaxes(permutation, -1, -2)
-        return self.sign[bones] * (np.swapaxes(permutation, -1, -2) @ matrix_to_euler(canonical, "XYZ")[..., None])[..., 0]
+        return self.sign.take(bones, axis=0) * (np.swapaxes(permutation, -1, -2) @ matrix_to_euler(canonical, "XYZ")[..., None])[..., 0]
 
     def _rotation(self, angles, bones):
         """Inverse of _euler."""
-        permutation = self.permutation[bones]
-        canonical = euler_to_matrix(self.sign[bones] * (permutation @ angles[..., None])[..., 0], "XYZ")
+        permutation = self.permutation.take(bones, axis=0)
+        canonical = euler_to_matrix(self.sign.take(bones, axis=0) * (permutation @ angles[..., None])[..., 0], "XYZ")
         return np.swapaxes(permutation, -1, -2) @ canonical @ permutation
 
     def held(self, bases, bones):
@@ -279,15 +318,16 @@ class LimitTest:
         body yawed, the Subject Plane a little off the rig's): unheld, every such turn moved a
         locked axis and was refused, so the hinges never bent."""
         bones = np.asarray(bones, np.int64)
-        hinged = self.checked[bones] & ~self.free[bones].all(axis=1)
+        hinged = self.hinged[bones]
         if not hinged.any():
             return bases
         bases = np.array(bases, np.float64)
         columns = np.flatnonzero(hinged)
         chosen = bones[columns]
         part = bases[..., columns, :3, :3]
-        scale = np.linalg.norm(part, axis=-2, keepdims=True)
-        angles = np.where(self.free[chosen], self._euler(part / scale, chosen), self.start[chosen])
+        scale = _column_norms(part)
+        angles = np.where(self.free.take(chosen, axis=0), self._euler(part / scale, chosen),
+                          self.start.take(chosen, axis=0))
         bases[..., columns, :3, :3] = self._rotation(angles, chosen) * scale
         return bases
 
@@ -297,16 +337,21 @@ class LimitTest:
         bad = np.zeros(len(bones), bool)
         rows = np.flatnonzero(self.checked[bones])
         chosen = bones[rows]
-        before = self.start[chosen]
-        after = self._euler(_unit(bases[rows, :3, :3]), chosen)
-        locked_moved = np.any((np.abs(after - before) > 1e-9) & ~self.free[chosen], axis=1)
-        low, high = self.low[chosen], self.high[chosen]
-        excess_before = np.maximum(low - before, 0) + np.maximum(before - high, 0)
-        excess_after = np.maximum(low - after, 0) + np.maximum(after - high, 0)
-        bad[rows] = locked_moved | np.any(excess_after > excess_before + 1e-12, axis=1)
+        after = self._euler(_unit(bases.take(rows, axis=0)[:, :3, :3]), chosen)
+        low, high = self.low.take(chosen, axis=0), self.high.take(chosen, axis=0)
+        breaks = ((np.abs(after - self.start.take(chosen, axis=0)) > 1e-9) & self.locked.take(chosen, axis=0)
+                  | ((np.maximum(low - after, 0) + np.maximum(after - high, 0)) > self.allowed.take(chosen, axis=0)))
+        # any of the three axes, without a reduction over short rows
+        bad[rows] = breaks[:, 0] | breaks[:, 1] | breaks[:, 2]
         return bad
 
 
 def _unit(rotation):
     """Rotation part of (..., 3, 3) matrices whose columns may carry a bone scale."""
-    return rotation / np.linalg.norm(rotation, axis=-2, keepdims=True)
+    return rotation / _column_norms(rotation)
+
+
+def _column_norms(matrices):
+    """(..., 1, 3) column lengths of (..., 3, 3) matrices: np.linalg.norm(axis=-2)'s arithmetic
+    (the same reduction) without its per-call checks."""
+    return np.sqrt(np.add.reduce(matrices * matrices, axis=-2, keepdims=True))

@@ -58,8 +58,7 @@ def rasterize(triangles_2d, shape, box=None):
     rows_per = np.where(ys[2] > ys[0], np.maximum(last - first + 1, 0), 0)
     # one span per triangle and pixel row it covers
     owner = np.repeat(np.arange(len(first)), rows_per)
-    starts = np.repeat(np.cumsum(rows_per) - rows_per, rows_per)
-    rows = first[owner] + np.arange(len(owner)) - starts
+    rows = np.repeat(first - (np.cumsum(rows_per) - rows_per), rows_per) + np.arange(len(owner))
     y = rows + 0.5
     ax, bx, cx, ay, by, cy = (corner[owner] for corner in (*xs, *ys))
     x_long = _edge_x(ax, ay, cx, cy, y)
@@ -68,10 +67,10 @@ def rasterize(triangles_2d, shape, box=None):
                       np.where(upper, by, cy), y)
     left = np.ceil(np.minimum(x_long, x_short) - 0.5).astype(np.int64)
     right = np.floor(np.maximum(x_long, x_short) - 0.5).astype(np.int64)
-    left = np.maximum(left, 0)
-    right = np.minimum(right, width - 1)
-    keep = left <= right
-    rows, left, right = rows[keep], left[keep], right[keep]
+    # an empty span (left > right, or outside the box) gets right = left - 1: its +1 and -1
+    # fall on one cell and cancel, so it needs no removing
+    left = np.minimum(np.maximum(left, 0), width)
+    right = np.maximum(np.minimum(right, width - 1), left - 1)
     stride = width + 1
     size = height * stride
     coverage = (np.bincount(rows * stride + left, minlength=size)
@@ -146,7 +145,8 @@ def covering_triangles(triangles_2d, closed, areas=None):
     if not closed:
         return triangles_2d
     positive = (signed_areas(triangles_2d) if areas is None else areas) > 0
-    return triangles_2d[positive] if 2 * np.count_nonzero(positive) <= len(positive) else triangles_2d[~positive]
+    chosen = positive if 2 * np.count_nonzero(positive) <= len(positive) else ~positive
+    return triangles_2d.compress(chosen, axis=0)
 
 
 def silhouette_edges(areas, faces, open_edge):
@@ -166,7 +166,7 @@ def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, s
     closed: the mesh is closed and consistently oriented (TrackerModel.closed).
     """
     box = bounding_box(pixels, shape, margin=snap_radius + 2)
-    projected = pixels[triangles]
+    projected = pixels.take(triangles, axis=0)     # ndarray.take: row gathers by fancy index are slow
     areas = signed_areas(projected)
     mask = rasterize(covering_triangles(projected, closed, areas), shape, box)
     outline = outer_outline(mask, box[:2])
@@ -179,7 +179,8 @@ def model_contour(pixels, depth, triangles, edges, faces, open_edge, shape, *, s
     chosen, t = _snap(outline, owner[windows], pixels, edges)
     keep = chosen >= 0
     chosen, t = chosen[keep], t[keep]
-    a, b = pixels[edges[chosen, 0]], pixels[edges[chosen, 1]]
+    ends = edges.take(chosen, axis=0)
+    a, b = pixels.take(ends[:, 0], axis=0), pixels.take(ends[:, 1], axis=0)
     return ModelContour(chosen, t, a + t[:, None] * (b - a), mask, box)
 
 
@@ -187,10 +188,11 @@ def _snap_windows(outline, box, radius):
     """(n, (2r+1)^2) flat sub-image cells of the window around each outline pixel (clipped to
     the box): where a snap looks for silhouette edges."""
     x0, y0, x1, y1 = box
-    offsets = np.arange(-radius, radius + 1)
-    dx, dy = np.meshgrid(offsets, offsets)
-    gx = np.clip(outline[:, 0, None] - x0 + dx.ravel(), 0, x1 - x0 - 1)
-    gy = np.clip(outline[:, 1, None] - y0 + dy.ravel(), 0, y1 - y0 - 1)
+    side = 2 * radius + 1
+    offsets = np.arange(side * side)
+    dx, dy = offsets % side - radius, offsets // side - radius      # row by row, as np.meshgrid's
+    gx = np.minimum(np.maximum(outline[:, 0, None] - x0 + dx, 0), x1 - x0 - 1)
+    gy = np.minimum(np.maximum(outline[:, 1, None] - y0 + dy, 0), y1 - y0 - 1)
     return gy * (x1 - x0) + gx
 
 
@@ -199,27 +201,30 @@ def _edge_owner_image(pixels, depth, edges, candidates, box, spacing, cells):
     nearest the camera (-1 where none passes, and at every other cell: nothing reads them)."""
     x0, y0, x1, y1 = box
     width, height = x1 - x0, y1 - y0
-    a, b = pixels[edges[candidates, 0]], pixels[edges[candidates, 1]]
+    read = np.zeros(height * width, bool)
+    read[cells] = True
+    ends = edges.take(candidates, axis=0)
+    a, b = pixels.take(ends[:, 0], axis=0), pixels.take(ends[:, 1], axis=0)
     ab = b - a
     length = np.sqrt(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1])
-    samples = np.floor(np.nan_to_num(length) / spacing).astype(np.int64) + 2
+    if not np.isfinite(length).all():       # rare: np.nan_to_num only then (it costs more than the rest)
+        length = np.nan_to_num(length)
+    samples = np.floor(length / spacing).astype(np.int64) + 2
     edge_of = np.repeat(np.arange(len(candidates)), samples)
     starts = np.repeat(np.cumsum(samples) - samples, samples)
     t = (np.arange(len(edge_of)) - starts) / (samples[edge_of] - 1)
-    points = a[edge_of] + t[:, None] * ab[edge_of]
-    ix = np.floor(points[:, 0]).astype(np.int64) - x0
-    iy = np.floor(points[:, 1]).astype(np.int64) - y0
-    read = np.zeros(height * width, bool)
-    read[cells] = True
+    start, step = a.take(edge_of, axis=0), ab.take(edge_of, axis=0)
+    ix = np.floor(start[:, 0] + t * step[:, 0]).astype(np.int64) - x0
+    iy = np.floor(start[:, 1] + t * step[:, 1]).astype(np.int64) - y0
     inside = (ix >= 0) & (ix < width) & (iy >= 0) & (iy < height)
     inside[inside] = read[iy[inside] * width + ix[inside]]
     cell, edge_of, t = iy[inside] * width + ix[inside], edge_of[inside], t[inside]
-    z = depth[edges[candidates, 0]][edge_of] * (1 - t) + depth[edges[candidates, 1]][edge_of] * t
+    z = depth[ends[:, 0]][edge_of] * (1 - t) + depth[ends[:, 1]][edge_of] * t
     finite = np.isfinite(z)
     cell, edge_of, z = cell[finite], edge_of[finite], z[finite]
     order = np.lexsort((z, cell))  # by cell, nearest first
     cell, edge_of = cell[order], edge_of[order]
-    first = np.r_[True, cell[1:] != cell[:-1]]
+    first = np.concatenate(([True], cell[1:] != cell[:-1]))
     owner = np.full(height * width, -1, np.int64)
     owner[cell[first]] = candidates[edge_of[first]]
     return owner
@@ -230,9 +235,10 @@ def _snap(outline, edge, pixels, edges):
     (-1: none) and the foot on it; (-1, any) where the window holds none."""
     centre = outline + 0.5
     owned = edge >= 0
-    a, b = pixels[edges[edge[owned], 0]], pixels[edges[edge[owned], 1]]
+    ends = edges.take(edge[owned], axis=0)
+    a, b = pixels.take(ends[:, 0], axis=0), pixels.take(ends[:, 1], axis=0)
     ab = b - a
-    centres = np.broadcast_to(centre[:, None], edge.shape + (2,))[owned]
+    centres = centre.take(np.nonzero(owned)[0], axis=0)
     length2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
     to_centre = centres - a
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -240,10 +246,15 @@ def _snap(outline, edge, pixels, edges):
                         0.0, 1.0)
     off = a + along[:, None] * ab - centres
     distance = np.full(edge.shape, np.inf)
-    distance[owned] = np.nan_to_num(np.sqrt(off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]), nan=np.inf)
+    distance[owned] = _finite_or_inf(np.sqrt(off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]))
     t = np.zeros(edge.shape)
     t[owned] = along
     best = np.argmin(distance, axis=1)
     rows = np.arange(len(outline))
     found = np.isfinite(distance[rows, best])
     return np.where(found, edge[rows, best], -1), t[rows, best]
+
+
+def _finite_or_inf(values):
+    """np.nan_to_num(values, nan=np.inf), its cost paid only when a value is not finite."""
+    return values if np.isfinite(values).all() else np.nan_to_num(values, nan=np.inf)

@@ -43,7 +43,8 @@ import numpy as np
 from .components import COMPONENT_NAMES, LEFT_FORELEG, LEFT_HIND_LEG, RIGHT_FORELEG, RIGHT_HIND_LEG, TAIL
 from .errors import InputError
 from .fit import silhouette_triangles
-from .joint_increment import FreedomAxes, Freedoms, LimitTest, SkinnedPoints, apply_increment, point_jacobian, turned_bases
+from .joint_increment import (FreedomAxes, Freedoms, LimitTest, SkinnedPoints, apply_increment, axis_generators,
+                              point_jacobian, row_axes, turned_bases)
 from .metrics import silhouette_iou
 from .silhouette import bounding_box, model_contour, project, rasterize
 from .skeleton import forward_kinematics
@@ -176,7 +177,8 @@ def _huber_normal_equations(r, rows, k):
     derivative rows, the weights fixed at the current residuals (IRLS)."""
     a = np.abs(r)
     w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
-    return (rows.T * w) @ rows, (rows.T * w) @ r
+    weighted = rows.T * w
+    return weighted @ rows, weighted @ r
 
 
 class _OutlinePoints:
@@ -188,11 +190,12 @@ class _OutlinePoints:
         self.edge, self.t, self.bones = edge, t, bones
         self.component = model.components[bones]
         self.tracked = fit.tracked_component[self.component]
-        ends = model.edges[edge]                                            # (n, 2)
-        self.joints = model.skin.joints[ends].reshape(len(edge), -1)        # (n, 2K)
+        # row gathers by ndarray.take (fancy indexing of rows is several times slower)
+        ends = model.edges.take(edge, axis=0)                           # (n, 2)
+        self.joints = model.skin.joints.take(ends, axis=0).reshape(len(edge), -1)     # (n, 2K)
         share = np.stack([1 - t, t], axis=1)[:, :, None]
-        self.coefficients = (model.weights[ends] * share).reshape(len(edge), -1)
-        self.rest = np.repeat(model.rest_vertices[ends], model.skin.joints.shape[1], axis=1)   # (n, 2K, 3)
+        self.coefficients = (model.weights.take(ends, axis=0) * share).reshape(len(edge), -1)
+        self.rest = np.repeat(model.rest_vertices.take(ends, axis=0), model.skin.joints.shape[1], axis=1)   # (n, 2K, 3)
         self.skinned = SkinnedPoints(model, fit.freedoms, self.joints, self.coefficients)
 
 
@@ -208,8 +211,10 @@ class _Linearization:
         self.basis, self.world = basis, world
         model, settings, field_ = fit.model, fit.settings, fit.field
         skinning = world @ model.inverse_rest
+        # each point's influences' (3, 4) rows are gathered (ndarray.take) from one contiguous (J, 12) array
+        rows = np.ascontiguousarray(skinning[:, :3, :]).reshape(len(skinning), 12)
         if outline_of is None:
-            blended = np.einsum("vk,vkij->vij", model.weights, skinning[model.skin.joints, :3, :])
+            blended = np.einsum("vk,vki->vi", model.weights, rows.take(model.skin.joints, axis=0)).reshape(-1, 3, 4)
             vertices = np.einsum("vij,vj->vi", blended[:, :, :3], model.rest_vertices) + blended[:, :, 3]
             pixels, depth = project(fit.P, vertices)
             contour = model_contour(pixels, depth, model.triangles, model.edges, model.edge_faces,
@@ -227,7 +232,8 @@ class _Linearization:
         outline = self.outline
         self.component, self.tracked = outline.component, outline.tracked
         joints = outline.joints
-        moved = np.einsum("nmij,nmj->nmi", skinning[joints, :3, :3], outline.rest) + skinning[joints, :3, 3]
+        influence = rows.take(joints, axis=0).reshape(joints.shape + (3, 4))
+        moved = np.einsum("nmij,nmj->nmi", influence[..., :3], outline.rest) + influence[..., 3]
         points = moved * outline.coefficients[:, :, None]
         position = points.sum(axis=1)
         self.xy, _ = project(fit.P, position)
@@ -242,10 +248,12 @@ class _Linearization:
         use_m = self.tracked & (np.abs(r_m) <= settings.outlier_px)
         outline = fit.field.outline
         if len(self.xy) and len(outline):
-            d2 = (self.xy ** 2).sum(axis=1)[None] - 2.0 * outline @ self.xy.T
+            # sums of two squares written out (the same as .sum(axis=1) and np.linalg.norm's)
+            x, y = self.xy[:, 0], self.xy[:, 1]
+            d2 = (x * x + y * y)[None] - 2.0 * outline @ self.xy.T
             nearest = np.argmin(d2, axis=1)
-            offset = self.xy[nearest] - outline                                # (m, 2)
-            r_s = np.linalg.norm(offset, axis=1)
+            offset = self.xy.take(nearest, axis=0) - outline               # (m, 2)
+            r_s = np.sqrt(offset[:, 0] * offset[:, 0] + offset[:, 1] * offset[:, 1])
             use_s = self.tracked[nearest] & (r_s <= settings.outlier_px)
             self._direction = offset / np.maximum(r_s, 1e-9)[:, None]
         else:
@@ -257,8 +265,8 @@ class _Linearization:
         self._pins = self._pin_residuals(fit) if fit.pins is not None else None
         residuals = [r_m[use_m], r_s[use_s]]
         if self._pins is not None:
-            residuals.append(self._pins[0])
-            self._weights.append(settings.pin_weight / max(len(self._pins[0]), 1))
+            residuals.append(self._pins)
+            self._weights.append(settings.pin_weight / max(len(self._pins), 1))
         cost = 0.0
         for r, weight in zip(residuals, self._weights):
             cost = cost + weight * _huber_cost(r, settings.robust_px)
@@ -269,13 +277,18 @@ class _Linearization:
         """(H, g) of the data term, made on first use."""
         if self._normal_equations is None:
             fit, k = self._fit, self._fit.settings.robust_px
-            jacobian = self.outline.skinned.jacobian(self.world, fit.axes_at(self.world), self._points, fit.P,
-                                                     self._position)
-            rows_m = np.einsum("nk,nkp->np", self._grad, jacobian)             # (n, N)
-            rows_s = np.einsum("mk,mkp->mp", self._direction, jacobian[self.nearest])
-            terms = [(self.r_m[self.use_m], rows_m[self.use_m]), (self.r_s[self.use_s], rows_s[self.use_s])]
+            jx, jy = self.outline.skinned.image_rates(self.world, fit.axes_at(self.world), self._points, fit.P,
+                                                      self._position)
+            # the residuals' rows: each used point's two image rates weighed by the field's
+            # gradient (model points) or the offset's direction (subject samples)
+            grad, near = self._grad.compress(self.use_m, axis=0), self.nearest[self.use_s]
+            rows_m = (grad[:, 0, None] * jx.compress(self.use_m, axis=0)
+                      + grad[:, 1, None] * jy.compress(self.use_m, axis=0))
+            direction = self._direction.compress(self.use_s, axis=0)
+            rows_s = direction[:, 0, None] * jx.take(near, axis=0) + direction[:, 1, None] * jy.take(near, axis=0)
+            terms = [(self.r_m[self.use_m], rows_m), (self.r_s[self.use_s], rows_s)]
             if self._pins is not None:
-                terms.append(self._pins)
+                terms.append((self._pins, self._pin_rows(fit)))
             H, g = 0.0, 0.0
             for (r, rows), weight in zip(terms, self._weights):
                 term_H, term_g = _huber_normal_equations(r, rows, k)
@@ -283,16 +296,24 @@ class _Linearization:
             self._normal_equations = H, g
         return self._normal_equations
 
-    def _pin_residuals(self, fit):
-        """(2p,) pixel offsets of the pinned bone ends from their targets and (2p, N) rows: a
-        head moves with its bone's frame, a tail too, so each is a point skinned to one bone."""
-        bones, tails, targets = fit.pins
+    def _pin_ends(self, fit):
+        """(p, 3) world positions of the pinned bone ends."""
+        bones, tails, _ = fit.pins
         heads = self.world[bones, :3, 3]
-        ends = heads + tails[:, None] * self.world[bones, :3, 1] * fit.model.skeleton.lengths[bones, None]
-        xy, _ = project(fit.P, ends)
-        jacobian = point_jacobian(fit.model, self.world, fit.freedoms, fit.axes_at(self.world), ends[:, None],
-                                  bones[:, None], np.ones((len(bones), 1)), fit.P)
-        return (xy - targets).ravel(), jacobian.reshape(-1, fit.freedoms.size)
+        return heads + tails[:, None] * self.world[bones, :3, 1] * fit.model.skeleton.lengths[bones, None]
+
+    def _pin_residuals(self, fit):
+        """(2p,) pixel offsets of the pinned bone ends from their targets."""
+        xy, _ = project(fit.P, self._pin_ends(fit))
+        return (xy - fit.pins[2]).ravel()
+
+    def _pin_rows(self, fit):
+        """(2p, N) derivative rows of the pin residuals (made with the normal equations only): a
+        head moves with its bone's frame, a tail too, so each is a point skinned to one bone."""
+        bones = fit.pins[0]
+        jacobian = point_jacobian(fit.model, self.world, fit.freedoms, fit.axes_at(self.world),
+                                  self._pin_ends(fit)[:, None], bones[:, None], np.ones((len(bones), 1)), fit.P)
+        return jacobian.reshape(-1, fit.freedoms.size)
 
     def mean_residual(self):
         values = np.concatenate([np.abs(self.r_m[self.use_m]), self.r_s[self.use_s]])
@@ -316,17 +337,19 @@ class _Linearization:
 
 
 class _FrameFit:
-    def __init__(self, model, mask, P, subject_frame, settings, pins=None, side_on=None):
+    def __init__(self, model, mask, P, subject_frame, settings, pins=None, side_on=None, field=None):
         """side_on: the root's world rotation (3, 3) when the body stood side-on in the Subject
-        Plane (None: the bones turn about the plane's own axes)."""
+        Plane (None: the bones turn about the plane's own axes). field: the mask's SubjectField
+        at the settings' scale, when the caller has it (the beam's two tracks share one)."""
         self.model, self.settings = model, settings
         P = _matrix(P)
         if P.shape != (3, 4):
             raise InputError(f"the projection must be 3x4, got {P.shape}")
-        self.field = subject_field(mask, settings.scale, settings.outline_step)
+        self.field = subject_field(mask, settings.scale, settings.outline_step) if field is None else field
         self.P = np.diag([settings.scale, settings.scale, 1.0]) @ P
         frame = _matrix(subject_frame)
         self.plane_axes = frame[:3, :3] / np.linalg.norm(frame[:3, :3], axis=0)
+        self._handedness = np.sign(np.linalg.det(self.plane_axes))
         self.side_on = side_on
         self.origin = frame[:3, 3]
         self.freedoms = freedoms_of(model, settings)
@@ -346,7 +369,8 @@ class _FrameFit:
         for seen, axes in self._axes_seen:
             if seen is world:
                 return axes
-        axes = FreedomAxes.heading(self.plane_axes, root_rotation(self.model, world) @ self.side_on.T)
+        axes = FreedomAxes.heading(self.plane_axes, root_rotation(self.model, world) @ self.side_on.T,
+                                   self._handedness)
         self._axes_seen = [(world, axes)] + self._axes_seen[:3]
         return axes
 
@@ -446,13 +470,16 @@ class _FrameFit:
             # the whole step first; the bones it breaks a limit of get it and its halvings tested
             # (all at once), and each of their rows takes the largest that holds
             bones = self.freedoms.bones[rows]
-            turned, holds = self._turned_within_limits(basis, world, rows, delta[rows][None], axes, limits)
+            generators = axis_generators(world, bones, row_axes(self.freedoms, rows, axes))
+            turned, holds = self._turned_within_limits(basis, world, rows, delta[rows][None], axes, limits, generators)
             rotated[bones[holds[0]]] = turned[0, holds[0]]
-            broken = np.isin(bones, bones[~holds[0]])     # a bone with two rows is tested whole
+            # a bone with two rows is tested whole
+            broken = ~holds[0] if self.freedoms.distinct else np.isin(bones, bones[~holds[0]])
             if broken.any():
-                rows = rows[broken]
-                steps = delta[rows] * 0.5 ** np.arange(5)[:, None]                     # (5, rows)
-                turned, holds = self._turned_within_limits(basis, world, rows, steps, axes, limits)
+                rows, generators = rows[broken], tuple(g[broken] for g in generators)
+                # the halvings (the whole step, level 0, is known to break: it is not turned again)
+                steps = delta[rows] * 0.5 ** np.arange(1, 5)[:, None]                  # (4, rows)
+                turned, holds = self._turned_within_limits(basis, world, rows, steps, axes, limits, generators)
                 level, column = holds.argmax(axis=0), np.arange(len(rows))
                 kept = holds[level, column]
                 delta[rows] = np.where(kept, steps[level, column], 0.0)
@@ -460,11 +487,12 @@ class _FrameFit:
         trial_basis, trial_world = apply_increment(self.model, basis, world, self.freedoms, delta, axes, rotated)
         return trial_basis, trial_world, delta
 
-    def _turned_within_limits(self, basis, world, rows, steps, axes, limits):
+    def _turned_within_limits(self, basis, world, rows, steps, axes, limits, generators):
         """The bases of the rotation `rows` turned by `steps` (levels, rows), their locked
-        angles held, and whether each holds its limits (levels, rows)."""
+        angles held, and whether each holds its limits (levels, rows); generators: the rows'
+        axis_generators."""
         bones = self.freedoms.bones[rows]
-        turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, axes), bones)
+        turned = limits.held(turned_bases(basis, world, self.freedoms, rows, steps, axes, generators), bones)
         tested = np.broadcast_to(bones, steps.shape).ravel()
         return turned, ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
 
@@ -588,7 +616,7 @@ def _pin_arrays(pins, scale):
 def root_rotation(model, world):
     """(3, 3) the root's world rotation without its scale."""
     frame = world[model.root_frames[0], :3, :3]
-    return frame / np.linalg.norm(frame, axis=0)
+    return frame / np.sqrt(np.add.reduce(frame * frame, axis=0))    # np.linalg.norm(axis=0)'s arithmetic
 
 
 def _in_plane_angles(world, lengths, axes):
@@ -801,13 +829,14 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     pins: core.fit.Pin records, bone ends the artist placed at pixels on this frame (soft).
     """
     settings = _own(settings)
-    result = _track_one(model, previous, mask, P, subject_frame, settings, pins)
+    field_ = subject_field(mask, settings.scale, settings.outline_step)
+    result = _track_one(model, previous, mask, P, subject_frame, settings, pins, field_)
     if settings.beam_frames > 0:
-        result = _beam_step(model, previous, result, mask, P, subject_frame, settings, pins)
+        result = _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_)
     return result
 
 
-def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins):
+def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_=None):
     """A two-hypothesis beam over leg labellings. Where legs cross, one frame's silhouette barely
     tells the labellings apart, and the swap test commits to one; over the next frames, each
     labelling tracked with its own motion, the wrong one fits worse. So the runner-up of a close
@@ -818,7 +847,7 @@ def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins):
     if beam is not None:
         other_state, other_sum, own_sum, age = beam
         alone = replace(settings, beam_frames=0, swap_test=False)
-        other = _track_one(model, other_state, mask, P, subject_frame, alone, pins)
+        other = _track_one(model, other_state, mask, P, subject_frame, alone, pins, field_)
         other_sum, own_sum, age = other_sum + other.cost, own_sum + result.cost, age + 1
         result.counts["beam_frames"] = 1
         if other_sum < own_sum * (1 - settings.swap_margin):
@@ -832,14 +861,15 @@ def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins):
     return result
 
 
-def _track_one(model, previous, mask, P, subject_frame, settings, pins):
-    """One frame of one track (each of the beam's tracks takes one)."""
+def _track_one(model, previous, mask, P, subject_frame, settings, pins, field_=None):
+    """One frame of one track (each of the beam's tracks takes one); field_: the mask's
+    SubjectField, when the caller has it."""
     basis = np.array(previous.basis, np.float64)
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     side_on = getattr(previous, "side_on", None)
     if side_on is None:         # a state from elsewhere (the paper's tracker): side-on as it stands
         side_on = root_rotation(model, world)
-    fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on if settings.turn_with_body else None)
+    fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on if settings.turn_with_body else None, field_)
     velocity = getattr(previous, "velocity", None)
     if velocity is None or len(velocity) != fit.freedoms.size:
         velocity = np.zeros(fit.freedoms.size)
