@@ -93,7 +93,8 @@ def axis_generators(world, bones, axes_world):
                               + frames[:, 2:3] * frames[:, 2:3])
     local_axes = np.einsum("rji,rj->ri", frames, axes_world)
     x, y, z = local_axes.T
-    x, y, z = local_axes.T / np.sqrt(x * x + y * y + z * z)
+    length = np.sqrt(x * x + y * y + z * z)
+    x, y, z = x / length, y / length, z / length
     k = np.zeros((len(bones), 3, 3))
     k[:, 0, 1], k[:, 0, 2], k[:, 1, 0], k[:, 1, 2], k[:, 2, 0], k[:, 2, 1] = -z, y, z, -x, -y, x
     return k, k @ k

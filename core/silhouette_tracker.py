@@ -836,7 +836,7 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     return result
 
 
-def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_=None):
+def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_):
     """A two-hypothesis beam over leg labellings. Where legs cross, one frame's silhouette barely
     tells the labellings apart, and the swap test commits to one; over the next frames, each
     labelling tracked with its own motion, the wrong one fits worse. So the runner-up of a close
@@ -861,9 +861,9 @@ def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, 
     return result
 
 
-def _track_one(model, previous, mask, P, subject_frame, settings, pins, field_=None):
+def _track_one(model, previous, mask, P, subject_frame, settings, pins, field_):
     """One frame of one track (each of the beam's tracks takes one); field_: the mask's
-    SubjectField, when the caller has it."""
+    SubjectField, made once for both."""
     basis = np.array(previous.basis, np.float64)
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     side_on = getattr(previous, "side_on", None)
