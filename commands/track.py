@@ -26,11 +26,15 @@ def add_tracker_arguments(parser):
                         help="keep the body from moving towards or away from the camera (silhouette tracker)")
     parser.add_argument("--leg-abduction", action="store_true",
                         help="let the legs swing sideways out of the motion plane (silhouette tracker)")
+    parser.add_argument("--no-relabel", dest="relabel_legs", action="store_false",
+                        help="keep each frame's leg labels as tracked instead of choosing them over the whole run "
+                             "(silhouette tracker)")
 
 
 def tracker_options(args):
     """The tracking operators' keyword arguments for the tracker options."""
-    return {"solver": args.solver, "turns": args.turns, "depth": args.depth, "leg_abduction": args.leg_abduction}
+    return {"solver": args.solver, "turns": args.turns, "depth": args.depth, "leg_abduction": args.leg_abduction,
+            "relabel_legs": args.relabel_legs}
 
 
 def _summary(context, operation):
@@ -39,7 +43,7 @@ def _summary(context, operation):
     timing = dict(context.scene.get(LAST_RUN, {}))
     return {"command": operation, "frame": context.scene.frame_current, "flagged": flagged_frames(context.scene),
             "frames": timing.get("frames", 0), "seconds": timing.get("seconds"),
-            "tracker_seconds": timing.get("tracker_seconds")}
+            "tracker_seconds": timing.get("tracker_seconds"), "relabelled": list(timing.get("relabelled", []))}
 
 
 def run(args):

@@ -98,6 +98,9 @@ class SilhouetteTrackerSettings:
     prune_after: int = 2                # a hypothesis (turned round, a leg reached out) still costing ...
     prune_share: float = 0.25           # ... this share more than the best after these steps is dropped (0: never)
     min_confidence: float = 0.5         # frames below are flagged
+    relabel_iterations: int = 2         # refit steps of each frame's other leg labellings, for the run's relabelling (0: off)
+    relabel_data_weight: float = 2.0    # the relabelling's weight on the other labelling's extra silhouette cost
+    relabel_switch_cost: float = 0.05   # ... and its cost of each change of labelling (core.leg_labels)
 
     def __post_init__(self):
         if not 0 < self.scale <= 1:
@@ -132,6 +135,7 @@ class SilhouetteResult:
     beam: tuple = None             # see SilhouetteState.beam
     runner_up: tuple = None        # (state, data cost) of the swap test's closest losing labelling, within beam_share
     switched: bool = False         # the beam's other labelling took over on this frame
+    alternatives: tuple = None     # per leg pair (basis, extra cost share) of its other labelling, or None (other_labellings)
 
     @property
     def state(self):
@@ -833,7 +837,31 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     result = _track_one(model, previous, mask, P, subject_frame, settings, pins, field_)
     if settings.beam_frames > 0:
         result = _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_)
+    if settings.relabel_iterations > 0:
+        side_on = result.side_on if settings.turn_with_body else None
+        result.alternatives = other_labellings(model, result.basis, result.cost, mask, P, subject_frame, settings,
+                                               side_on, pins, field_)
     return result
+
+
+def other_labellings(model, basis, cost, mask, P, subject_frame, settings, side_on=None, pins=None, field_=None):
+    """Each leg pair's other labelling at a tracked pose `basis` (of data `cost`, on its own
+    outline), for the run's relabelling (core.leg_labels): the pair's in-plane joint angles
+    exchanged and refitted for `relabel_iterations` steps. Per pair: (basis, its data cost over
+    the tracked pose's, minus 1), or None where the exchange changes nothing."""
+    fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on, field_)
+    world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
+    options = []
+    for pair in LEG_PAIRS:
+        delta = swapped_increment(model, world, fit.freedoms, fit.axes_at(world), pair)
+        if not delta.any():
+            options.append(None)
+            continue
+        # as fit.refit from the tracked pose, whose data cost is known
+        swapped, turned, _ = fit.step_with_limits(basis, world, delta, LimitTest(model, basis))
+        other, _ = fit.solve(swapped, turned, settings.relabel_iterations, final_outline=False)
+        options.append((other.basis.copy(), other.cost / max(cost, 1e-12) - 1.0))
+    return tuple(options)
 
 
 def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_):

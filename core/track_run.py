@@ -12,8 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import paper_tracker, silhouette_tracker
+from . import leg_labels, paper_tracker, silhouette_tracker
 from .errors import InputError
+from .fit import silhouette_of
+from .metrics import silhouette_iou
+from .skeleton import forward_kinematics
 
 # Trackers with the same two entry points: start_tracking(model, basis, mask, P, subject_frame,
 # settings) -> state and track_frame(model, state, mask, P, subject_frame, settings) -> a result
@@ -30,6 +33,7 @@ class TrackedFrame:
     fit_score: float       # silhouette IoU of the model against the mask
     components_valid: np.ndarray
     doubtful: bool = False   # the tracker's own low-confidence flag, where it has one
+    alternatives: tuple = None  # the leg pairs' other labellings (silhouette tracker), until relabel()
 
 
 @dataclass
@@ -93,7 +97,7 @@ class TrackRun:
         self.core_seconds += time.perf_counter() - tracking
         self._state = result.state
         tracked = TrackedFrame(frame, result.basis, float(result.fit_score), result.component_valid,
-                               bool(getattr(result, "flagged", False)))
+                               bool(getattr(result, "flagged", False)), getattr(result, "alternatives", None))
         self._done.append(tracked)
         return tracked
 
@@ -106,6 +110,33 @@ class TrackRun:
             if progress is not None:
                 progress(len(self._done), len(self.frames))
         return self._done
+
+    def relabel(self):
+        """Each leg pair's labelling decided over the finished frames (core.leg_labels), where
+        the tracker offered other labellings on every one; the changed frames' poses and fit
+        scores (silhouette IoU at full size) are replaced. Once per run: the other labellings
+        are dropped. Returns the changed frames."""
+        done = self._done
+        offered = bool(done) and all(t.alternatives is not None for t in done)
+        alternatives = [t.alternatives for t in done]
+        for t in done:
+            t.alternatives = None
+        if not offered:
+            return []
+        settings = self.settings if self.settings is not None else silhouette_tracker.SilhouetteTrackerSettings()
+        projections = [self.projection_of(t.frame) for t in done]
+        bases, changed = leg_labels.relabelled(
+            self.model, self.start_basis, self.projection_of(self.start_frame), [t.basis for t in done],
+            alternatives, projections, silhouette_tracker.LEG_PAIRS, settings.relabel_data_weight,
+            settings.relabel_switch_cost)
+        scores = {}
+        for k in np.flatnonzero(changed):
+            mask = self._mask(done[k].frame)
+            world = forward_kinematics(self.model.skeleton, bases[k], root=self.model.armature_matrix)
+            scores[k] = silhouette_iou(silhouette_of(self.model, world, projections[k], mask.shape), mask)
+        for k, score in scores.items():      # only once everything is known: a failure above changes nothing
+            done[k].basis, done[k].fit_score = bases[k], score
+        return [done[k].frame for k in scores]
 
     def flagged(self):
         """Frames whose fit is poor or where a leg lost its contour: where the artist should look."""

@@ -42,6 +42,10 @@ class _TrackerOptions:
                                     "(the animal grows or shrinks in the image); silhouette tracker only")
     leg_abduction: BoolProperty(name="Leg Abduction", default=False,
                                 description="Let the legs swing sideways out of the motion plane; silhouette tracker only")
+    relabel_legs: BoolProperty(name="Relabel Legs", default=True,
+                               description="When the run ends, give each leg pair the labelling whose legs move "
+                                           "most smoothly over all its frames (mends stretches where left and right "
+                                           "were exchanged after the legs crossed); silhouette tracker only")
     use_pins: BoolProperty(name="Use Joint Pins", default=True,
                            description="On every tracked frame, pull joints towards the markers of clip tracks named "
                                        "after bones ('<bone>' or '<bone> tail'), e.g. a paw followed by the clip "
@@ -51,7 +55,9 @@ class _TrackerOptions:
         """The chosen tracker's settings with these options (None: the tracker's defaults)."""
         if self.solver != "silhouette":
             return None
-        return SilhouetteTrackerSettings(root_yaw=self.turns, root_depth=self.depth, leg_abduction=self.leg_abduction)
+        return SilhouetteTrackerSettings(root_yaw=self.turns, root_depth=self.depth, leg_abduction=self.leg_abduction,
+                                         relabel_iterations=SilhouetteTrackerSettings.relabel_iterations
+                                         if self.relabel_legs else 0)
 
     def _pins_of(self, capture):
         """frame -> the joint pins on it, or None when pins are off."""
@@ -209,6 +215,11 @@ class _TrackingOperator:
 
     def _finish(self, context, stopped=False, error=None):
         runs = self._finished_runs + self._runs_left[:1]
+        relabelled, relabel_error = [], None
+        try:
+            relabelled = [f for run in runs for f in run.relabel()]
+        except Exception as failure:  # the tracked poses stand as they are
+            relabel_error = failure
         done = [t for run in runs for t in run.done]
         capture = self._capture
         if done:
@@ -222,12 +233,17 @@ class _TrackingOperator:
                                        np.array([t.fit_score for t in done])[order], moving)
             # how the run's time splits between the tracker itself and everything around it
             context.scene[LAST_RUN] = {"frames": len(done), "seconds": time.perf_counter() - self._started,
-                                       "tracker_seconds": sum(run.core_seconds for run in runs)}
+                                       "tracker_seconds": sum(run.core_seconds for run in runs),
+                                       "relabelled": sorted(relabelled)}
         context.scene.frame_set(self._start_frame)
         flagged = sorted(f for run in runs for f in run.flagged())
         message = f"Tracked {len(done)} of {self._total} frames"
         if stopped:
             message += " (stopped)"
+        if relabelled:
+            message += f"; legs relabelled on {len(relabelled)} frames"
+        if relabel_error is not None:
+            message += f"; leg labels kept as tracked ({type(relabel_error).__name__}: {relabel_error})"
         if flagged:
             message += f"; poor fit on frames {', '.join(map(str, flagged[:12]))}{' ...' if len(flagged) > 12 else ''}"
         _mark_flagged(context.scene, [t.frame for t in done], flagged)

@@ -184,6 +184,7 @@ def _tracking_button(layout, sidebar, idname, icon):
     button.frame_count = sidebar.track_frames
     button.turns, button.depth = sidebar.track_turns, sidebar.track_depth
     button.leg_abduction = sidebar.track_leg_abduction
+    button.relabel_legs = sidebar.track_relabel_legs
 
 
 def draw_track(layout, context):
@@ -193,6 +194,7 @@ def draw_track(layout, context):
     column.prop(sidebar, "track_turns")
     column.prop(sidebar, "track_depth")
     column.prop(sidebar, "track_leg_abduction")
+    layout.prop(sidebar, "track_relabel_legs")
     _tracking_button(layout, sidebar, "contour_mocap.track_forward", "PLAY")
     _flagged(layout, context.scene)
 

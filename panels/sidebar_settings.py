@@ -31,6 +31,10 @@ class CONTOUR_MOCAP_PG_sidebar(bpy.types.PropertyGroup):
     track_leg_abduction: BoolProperty(
         name="Leg Abduction", default=False,
         description="Tracking lets the legs swing sideways out of the motion plane")
+    track_relabel_legs: BoolProperty(
+        name="Relabel Legs", default=True,
+        description="When a run ends, each leg pair takes the labelling whose legs move most smoothly over all "
+                    "its frames (mends stretches where left and right were exchanged after the legs crossed)")
 
 
 classes = (CONTOUR_MOCAP_PG_sidebar,)

@@ -176,7 +176,8 @@ def test_panels_draw_with_footage_camera_and_reference_model(ui, space, capfd):
             "CONTOUR_MOCAP_PG_segment.keep_layer", "CONTOUR_MOCAP_PG_rig.mesh",
             "CONTOUR_MOCAP_PG_bone.component", "CONTOUR_MOCAP_PG_bone.locked", "CONTOUR_MOCAP_PG_bone.mirror",
             "CONTOUR_MOCAP_PG_sidebar.show_model_overlay", "CONTOUR_MOCAP_PG_sidebar.track_frames",
-            "CONTOUR_MOCAP_PG_sidebar.track_turns", "CONTOUR_MOCAP_PG_sidebar.track_depth"} <= seen
+            "CONTOUR_MOCAP_PG_sidebar.track_turns", "CONTOUR_MOCAP_PG_sidebar.track_depth",
+            "CONTOUR_MOCAP_PG_sidebar.track_relabel_legs"} <= seen
     settings = [b.contour_mocap for b in armature.data.bones]
     summary = (f"{len(settings)} bones, {sum(s.locked for s in settings)} locked, "
                f"{sum(bool(s.mirror) for s in settings) // 2} symmetric pairs")

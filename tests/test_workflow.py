@@ -217,6 +217,7 @@ def test_stopping_halfway_keeps_only_finished_frames(blender, scene_file, tmp_pa
     operator = Report()
     operator.frame_count, operator.solver = 10, "silhouette"
     operator.turns, operator.depth, operator.leg_abduction, operator.use_pins = True, True, False, True
+    operator.relabel_legs = True
     for name in ("_prepare", "_make_runs", "_run", "_settings", "_pins_of", "_step", "_finish", "_done_count"):
         setattr(operator, name, getattr(CONTOUR_MOCAP_OT_track_forward, name).__get__(operator))
     operator._prepare(bpy.context)

@@ -1,0 +1,132 @@
+"""Leg labels decided over a whole run (core.leg_labels): the labelling whose legs swing through
+each other wins over one that bounces at the crossings, on swinging legs and on the Husky's Walk
+(evaluated by Blender, silhouettes drawn by the core rasterizer) where a stretch of frames was
+given the wrong labelling, as a tracker leaves it after a crossing."""
+
+import numpy as np
+import pytest
+
+from contour_mocap.bench.tracker_compare import QUATERNIUS_SUBJECT as SUBJECT
+from contour_mocap.bench.tracker_compare import side_clip
+from contour_mocap.core import leg_labels, silhouette_tracker
+from contour_mocap.core.components import LEFT_HIND_LEG, RIGHT_HIND_LEG
+from contour_mocap.core.fit import joints_of
+from contour_mocap.core.skeleton import forward_kinematics
+from contour_mocap.core.track_run import TrackRun
+
+from conftest import data_path
+
+WIDTH, HEIGHT = 320, 180
+
+
+def swinging_pair(count, period=12.0):
+    """(count, 4, 2) two two-joint legs swinging in antiphase about fixed tops (a walk); they
+    cross half-way between frames 5 and 6, 11 and 12, ..."""
+    t = np.arange(count) + 0.5
+    offsets = []
+    for phase in (0.0, np.pi):
+        angle = 0.5 * np.sin(2 * np.pi * t / period + phase)
+        knee = np.stack([np.sin(angle), np.cos(angle)], axis=1)
+        paw = knee + np.stack([np.sin(1.3 * angle), np.cos(1.3 * angle)], axis=1)
+        offsets.append(np.stack([knee, paw], axis=1))
+    return np.concatenate(offsets, axis=1)
+
+
+def exchanged(offsets):
+    return np.concatenate([offsets[:, 2:], offsets[:, :2]], axis=1)
+
+
+def test_the_labelling_that_bounces_at_the_crossings_is_exchanged_back():
+    truth = swinging_pair(30)
+    wrong = np.zeros(30, bool)
+    wrong[6:12] = True                 # a whole swing bounced at two crossings
+    tracked = np.where(wrong[:, None, None], exchanged(truth), truth)
+    other = exchanged(tracked)
+    chosen = leg_labels.choose_labellings(tracked, other, np.zeros(30), 3.0, 0.05)
+    assert np.array_equal(chosen, wrong)
+    # an other labelling that fits the silhouette clearly worse is not taken, smooth or not
+    assert not leg_labels.choose_labellings(tracked, other, np.full(30, 10.0), 3.0, 0.05).any()
+    # frames without another labelling keep theirs, and the anchor always does
+    none = np.full(30, np.inf)
+    assert not leg_labels.choose_labellings(tracked, other, none, 3.0, 0.05).any()
+    tracked[0], other[0] = other[0], tracked[0]
+    assert not leg_labels.choose_labellings(tracked, other, np.zeros(30), 3.0, 0.05)[0]
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return side_clip(data_path("quaternius_animated_animals", "Husky.glb"), "Walk", 24, WIDTH, HEIGHT)
+
+
+def hind_errors(model, bases, truth, projections):
+    """Mean image distance (px) of the hind legs' bone ends from the truth, per frame."""
+    legs = np.isin(model.components, [LEFT_HIND_LEG, RIGHT_HIND_LEG])
+    errors = []
+    for basis, true, P in zip(bases, truth, projections):
+        ends = [np.concatenate(joints_of(model, forward_kinematics(model.skeleton, b, root=model.armature_matrix), P))
+                for b in (basis, true)]
+        legs2 = np.concatenate([legs, legs])
+        errors.append(float(np.linalg.norm(ends[0][legs2] - ends[1][legs2], axis=1).mean()))
+    return np.array(errors)
+
+
+def crossings(model, bases, projections):
+    """Frames where the hind paws pass each other along the image x axis."""
+    paws = []
+    for basis, P in zip(bases, projections):
+        tails = joints_of(model, forward_kinematics(model.skeleton, basis, root=model.armature_matrix), P)[1]
+        ends = [tails[np.flatnonzero(model.components == leg)[np.argmax(model.depth[model.components == leg])]]
+                for leg in (LEFT_HIND_LEG, RIGHT_HIND_LEG)]
+        paws.append(ends[0][0] - ends[1][0])
+    return np.flatnonzero(np.diff(np.sign(paws)) != 0) + 1
+
+
+def test_a_stretch_left_with_the_hind_legs_exchanged_is_relabelled(walk):
+    model, truth, projections, masks = walk
+    settings = silhouette_tracker.SilhouetteTrackerSettings()
+    cross = crossings(model, truth, projections)
+    assert len(cross) >= 2 and cross[1] < len(truth) - 2, cross
+    start, stop = cross[0], cross[1]             # between two crossings: a whole swing
+    # the tracked poses: the truth, with the hind legs' labels exchanged from one crossing to the next
+    tracked = truth.copy()
+    pair = silhouette_tracker.LEG_PAIRS[1]
+    for f in range(start, stop):
+        fit = silhouette_tracker._FrameFit(model, masks[f], projections[f], SUBJECT, settings)
+        world = fit.world_of(truth[f])
+        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
+        tracked[f] = silhouette_tracker.apply_increment(model, truth[f], world, fit.freedoms, delta, fit.plane_axes)[0]
+    alternatives = []
+    for f in range(1, len(truth)):
+        fit = silhouette_tracker._FrameFit(model, masks[f], projections[f], SUBJECT, settings)
+        cost = fit.linearize(tracked[f], fit.world_of(tracked[f])).cost
+        alternatives.append(silhouette_tracker.other_labellings(model, tracked[f], cost, masks[f], projections[f],
+                                                                SUBJECT, settings))
+    bases, changed = leg_labels.relabelled(model, truth[0], projections[0], tracked[1:], alternatives, projections[1:],
+                                           silhouette_tracker.LEG_PAIRS, settings.relabel_data_weight,
+                                           settings.relabel_switch_cost)
+    before = hind_errors(model, tracked[1:], truth[1:], projections[1:])
+    after = hind_errors(model, bases, truth[1:], projections[1:])
+    stretch = np.arange(start, stop) - 1
+    print("crossings", cross, "changed", np.flatnonzero(changed) + 1)
+    print("hind leg error before", np.round(before, 1), "after", np.round(after, 1))
+    assert changed[stretch].all()
+    assert after[stretch].max() < 0.5 * before[stretch].min()
+    assert after.mean() < 0.5 * before.mean()
+
+
+def test_a_track_run_relabels_once_and_keeps_the_start(walk):
+    model, truth, projections, masks = walk
+    run = TrackRun(model, 0, truth[0], range(1, 8), lambda f: masks[f], lambda f: projections[f], SUBJECT)
+    run.run()
+    assert all(t.alternatives is not None for t in run.done)
+    before = [t.basis.copy() for t in run.done]
+    changed = run.relabel()
+    assert set(changed) <= set(range(1, 8))
+    for t, basis in zip(run.done, before):
+        assert (t.frame in changed) != np.array_equal(t.basis, basis)
+        assert t.alternatives is None
+    assert run.relabel() == []
+    paper = TrackRun(model, 0, truth[0], range(1, 3), lambda f: masks[f], lambda f: projections[f], SUBJECT,
+                     solver="paper")
+    paper.run()
+    assert paper.relabel() == []
