@@ -25,11 +25,11 @@ from contour_mocap.core.camera import FrameCamera
 from contour_mocap.core.fit import silhouette_of
 from contour_mocap.core.metrics import angle_errors_deg, in_plane_angles, pck, pck_scale, silhouette_iou
 from contour_mocap.core.skeleton import forward_kinematics, joint_positions
+from contour_mocap.core.track_run import SOLVERS, TrackRun
 from contour_mocap.core.tracker_model import build_tracker_model
 
 REPO = Path(__file__).resolve().parents[1]
 DATASETS = REPO / "bench_out" / "datasets"
-TRACKERS = {"paper": paper_tracker, "silhouette": silhouette_tracker}
 SETTINGS = {"paper": paper_tracker.TrackerSettings, "silhouette": silhouette_tracker.SilhouetteTrackerSettings}
 
 
@@ -176,19 +176,18 @@ def _compare_from(dataset, start, frames, trackers, overrides):
     subject = dataset.subject_frame().matrix
     order = list(range(start, count))
     masks = [dataset.read_mask(f) for f in order]
+    mask_of = dict(zip(order, masks)).__getitem__
     rows = {}
     for name in trackers:
-        tracker = TRACKERS[name]
         settings = tracker_settings(name, overrides or {})
         began, began_cpu = time.perf_counter(), time.process_time()
-        state = tracker.start_tracking(model, bases[start], masks[0], cameras[start].projection, subject,
-                                       settings=settings)
-        tracked, flagged = [], 0
-        for f, mask in zip(order[1:], masks[1:]):
-            result = tracker.track_frame(model, state, mask, cameras[f].projection, subject, settings=settings)
-            state = result.state
-            tracked.append(result.basis)
-            flagged += bool(getattr(result, "flagged", False))
+        # as the operators drive it: frame by frame, then the run's leg relabelling
+        run = TrackRun(model, start, bases[start], order[1:], mask_of, lambda f: cameras[f].projection, subject,
+                       solver=name, settings=settings)
+        run.run()
+        run.relabel()
+        tracked = [t.basis for t in run.done]
+        flagged = sum(t.doubtful for t in run.done)
         seconds, cpu = time.perf_counter() - began, time.process_time() - began_cpu
         rows[name] = {**score(model, dataset, tracked, order[1:]), "fps": len(tracked) / seconds,
                       "cpu_fps": len(tracked) / cpu,
@@ -204,7 +203,7 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=None, help="track at most this many frames")
     parser.add_argument("--start", type=int, action="append", dest="starts",
                         help="start from the true pose of this frame (repeat: scores averaged over the runs)")
-    parser.add_argument("--tracker", action="append", choices=sorted(TRACKERS))
+    parser.add_argument("--tracker", action="append", choices=sorted(SOLVERS))
     parser.add_argument("--out", type=Path, default=None, help="write the scores as JSON")
     parser.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
                         help="override a tracker setting (applied to each tracker that has it)")

@@ -2,6 +2,7 @@
 scene (clip, camera, Subject Plane, default dog, segmentation), Fit Initial Pose, Track Forward,
 a correction keyed by hand and Propagate Correction; the headless command gives the same keys."""
 
+import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -179,7 +180,8 @@ def test_headless_command_gives_the_operators_keys(blender, scene_file, tmp_path
                "--solver", "silhouette", "--save"]
     finished = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert finished.returncode == 0, finished.stderr[-2000:]
-    assert '"flagged"' in finished.stdout.strip().splitlines()[-1]
+    summary = json.loads(finished.stdout.strip().splitlines()[-1])
+    assert isinstance(summary["flagged"], list) and set(summary["relabelled"]) <= set(range(2, 7))
     by_button = _open(bpy, blend, tmp_path / "b")
     finished = subprocess.run([sys.executable, "-c", _OPERATOR_RUN, str(by_button)], capture_output=True, text=True,
                               timeout=600)
