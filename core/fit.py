@@ -339,7 +339,7 @@ def _refine(model, basis, mask, P, subject_frame, pins, iterations):
 
     settings = SilhouetteTrackerSettings(iterations=iterations, refresh_every=3, prior_deg=90.0, prior_px=60.0,
                                          velocity_share=0.0, root_yaw=False, root_depth=False,
-                                         register_px=0.0, hidden_leg_deg=0.0)
+                                         register_px=0.0, hidden_leg_deg=0.0, relabel_iterations=0)
     start = SilhouetteState(np.asarray(basis, np.float64), None)
     return track_frame(model, start, mask, P, subject_frame, settings, pins=pins).basis
 
