@@ -10,12 +10,14 @@ Each tracked frame brings the pair's other labelling (its in-plane joint angles 
 refitted, `silhouette_tracker.other_labellings`). Per pair, a Viterbi pass over the two
 labellings of every frame picks the sequence with the least
 
-    sum_t |a_t|^2 + data_weight * extra_cost_t + switch_cost * (labelling changes)
+    sum_t |a_t|^2 / A + data_weight * extra_cost_t + switch_cost * (labelling changes)
 
 a_t: the second difference over frames t-2..t of the pair's bone ends relative to their leg's
-top, in image pixels over the legs' length on frame t; extra_cost_t: how much more the other
-labelling's silhouette costs, as a share of the tracked pose's. The run's start pose (the
-artist's or the fit's) anchors the first frame's labelling.
+top, in image pixels over the legs' length on frame t; A: the median |a_t|^2 of the tracked
+labelling, so the motion term counts in the run's own jerkiness (a gallop filmed at 25 frames/s
+turns its legs 20-30 degrees a frame, and bounces there tell less than in a walk);
+extra_cost_t: how much more the other labelling's silhouette costs, as a share of the tracked
+pose's. The run's start pose (the artist's or the fit's) anchors the first frame's labelling.
 """
 
 import numpy as np
@@ -50,6 +52,9 @@ def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost):
     if count < 2:
         return chosen.astype(bool)
     positions = np.stack([tracked, other])                       # (2, T, K, 2)
+    if count > 2:
+        own = tracked[2:] - 2 * tracked[1:-1] + tracked[:-2]
+        positions = positions / np.sqrt(max(float(np.median((own ** 2).sum(axis=(1, 2)))), 1e-12))
     extra_cost = np.asarray(extra_cost, float)
     unary = np.stack([np.zeros(count), np.where(np.isfinite(extra_cost), data_weight * extra_cost, np.inf)])
     # states over pairs of frames (labelling at t-1, labelling at t); cost of reaching each

@@ -37,20 +37,22 @@ def exchanged(offsets):
 
 
 def test_the_labelling_that_bounces_at_the_crossings_is_exchanged_back():
+    defaults = silhouette_tracker.SilhouetteTrackerSettings()
+    weights = defaults.relabel_data_weight, defaults.relabel_switch_cost
     truth = swinging_pair(30)
     wrong = np.zeros(30, bool)
     wrong[6:12] = True                 # a whole swing bounced at two crossings
     tracked = np.where(wrong[:, None, None], exchanged(truth), truth)
     other = exchanged(tracked)
-    chosen = leg_labels.choose_labellings(tracked, other, np.zeros(30), 3.0, 0.05)
+    chosen = leg_labels.choose_labellings(tracked, other, np.zeros(30), *weights)
     assert np.array_equal(chosen, wrong)
     # an other labelling that fits the silhouette clearly worse is not taken, smooth or not
-    assert not leg_labels.choose_labellings(tracked, other, np.full(30, 10.0), 3.0, 0.05).any()
+    assert not leg_labels.choose_labellings(tracked, other, np.full(30, 1.0), *weights).any()
     # frames without another labelling keep theirs, and the anchor always does
     none = np.full(30, np.inf)
-    assert not leg_labels.choose_labellings(tracked, other, none, 3.0, 0.05).any()
+    assert not leg_labels.choose_labellings(tracked, other, none, *weights).any()
     tracked[0], other[0] = other[0], tracked[0]
-    assert not leg_labels.choose_labellings(tracked, other, np.zeros(30), 3.0, 0.05)[0]
+    assert not leg_labels.choose_labellings(tracked, other, np.zeros(30), *weights)[0]
 
 
 @pytest.fixture(scope="module")
