@@ -10,13 +10,14 @@ Each tracked frame brings the pair's other labelling (its in-plane joint angles 
 refitted, `silhouette_tracker.other_labellings`). Per pair, a Viterbi pass over the two
 labellings of every frame picks the sequence with the least
 
-    sum_t |a_t|^2 / A + data_weight * extra_cost_t + switch_cost * (labelling changes)
+    sum_t min(|a_t|^2 / A, largest) + data_weight * extra_cost_t + switch_cost * (labelling changes)
 
 a_t: the second difference over frames t-2..t of the pair's bone ends relative to their leg's
 top, in image pixels over the legs' length on frame t; A: the median |a_t|^2 of the tracked
 labelling, so the motion term counts in the run's own jerkiness (a gallop filmed at 25 frames/s
-turns its legs 20-30 degrees a frame, and bounces there tell less than in a walk);
-extra_cost_t: how much more the other labelling's silhouette costs, as a share of the tracked
+turns its legs 20-30 degrees a frame, and bounces there tell less than in a walk); `largest`
+caps one frame's term, so that one jump of the tracked legs (a glitch, not a bounce at a
+crossing) does not buy a long stretch of a labelling the silhouette fits worse; extra_cost_t: how much more the other labelling's silhouette costs, as a share of the tracked
 pose's. The run's start pose (the artist's or the fit's) anchors the first frame's labelling.
 """
 
@@ -40,7 +41,7 @@ def leg_offsets(model, world, P, pair):
     return np.concatenate(offsets), float(np.mean(lengths))
 
 
-def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost):
+def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost, largest):
     """The labelling of each frame that minimizes the module's energy.
 
     tracked, other: (T, K, 2) offsets of the tracked and the other labelling, already divided by
@@ -65,7 +66,7 @@ def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost):
         a = positions[:, t - 2][:, None, None]                   # (2, 1, 1, K, 2)
         b = positions[:, t - 1][None, :, None]
         c = positions[:, t][None, None, :]
-        acceleration = ((c - 2 * b + a) ** 2).sum(axis=(-1, -2))  # (2, 2, 2): labellings at t-2, t-1, t
+        acceleration = np.minimum(((c - 2 * b + a) ** 2).sum(axis=(-1, -2)), largest)  # labellings at t-2, t-1, t
         total = cost[:, :, None] + acceleration + unary[None, None, :, t] + switch_cost * (
             np.arange(2)[None, :, None] != np.arange(2)[None, None, :])
         best_first = np.argmin(total, axis=0)                    # (2, 2): best labelling at t-2
@@ -78,7 +79,7 @@ def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost):
     return chosen.astype(bool)
 
 
-def relabelled(model, start_basis, start_P, bases, alternatives, projections, pairs, data_weight, switch_cost):
+def relabelled(model, start_basis, start_P, bases, alternatives, projections, pairs, data_weight, switch_cost, largest):
     """The run's bases with each pair's labelling chosen over the whole run.
 
     bases: (T, J, 4, 4) tracked; alternatives: per frame, per pair (basis, extra cost share) or
@@ -106,7 +107,8 @@ def relabelled(model, start_basis, start_P, bases, alternatives, projections, pa
             alternative = forward_kinematics(model.skeleton, option[0], root=model.armature_matrix)
             other.append(leg_offsets(model, alternative, P, pair)[0] / length)
             extra.append(option[1])
-        chosen = choose_labellings(np.array(tracked), np.array(other), np.array(extra), data_weight, switch_cost)[1:]
+        chosen = choose_labellings(np.array(tracked), np.array(other), np.array(extra), data_weight, switch_cost,
+                                   largest)[1:]
         bones = np.isin(model.components, pair)
         for t in np.flatnonzero(chosen):
             bases[t][bones] = alternatives[t][p][0][bones]

@@ -38,7 +38,7 @@ def exchanged(offsets):
 
 def test_the_labelling_that_bounces_at_the_crossings_is_exchanged_back():
     defaults = silhouette_tracker.SilhouetteTrackerSettings()
-    weights = defaults.relabel_data_weight, defaults.relabel_switch_cost
+    weights = defaults.relabel_data_weight, defaults.relabel_switch_cost, defaults.relabel_largest
     truth = swinging_pair(30)
     wrong = np.zeros(30, bool)
     wrong[6:12] = True                 # a whole swing bounced at two crossings
@@ -105,7 +105,7 @@ def test_a_stretch_left_with_the_hind_legs_exchanged_is_relabelled(walk):
                                                                 SUBJECT, settings))
     bases, changed = leg_labels.relabelled(model, truth[0], projections[0], tracked[1:], alternatives, projections[1:],
                                            silhouette_tracker.LEG_PAIRS, settings.relabel_data_weight,
-                                           settings.relabel_switch_cost)
+                                           settings.relabel_switch_cost, settings.relabel_largest)
     before = hind_errors(model, tracked[1:], truth[1:], projections[1:])
     after = hind_errors(model, bases, truth[1:], projections[1:])
     stretch = np.arange(start, stop) - 1
