@@ -17,8 +17,9 @@ top, in image pixels over the legs' length on frame t; A: the median |a_t|^2 of 
 labelling, so the motion term counts in the run's own jerkiness (a gallop filmed at 25 frames/s
 turns its legs 20-30 degrees a frame, and bounces there tell less than in a walk); `largest`
 caps one frame's term, so that one jump of the tracked legs (a glitch, not a bounce at a
-crossing) does not buy a long stretch of a labelling the silhouette fits worse; extra_cost_t: how much more the other labelling's silhouette costs, as a share of the tracked
-pose's. The run's start pose (the artist's or the fit's) anchors the first frame's labelling.
+crossing) does not buy a long stretch of a labelling the silhouette fits worse; extra_cost_t:
+how much more the other labelling's silhouette costs, as a share of the tracked pose's. The
+run's start pose (the artist's or the fit's) anchors the first frame's labelling.
 """
 
 import numpy as np
@@ -38,7 +39,7 @@ def leg_offsets(model, world, P, pair):
         ends = np.concatenate([heads[bones], tails[bones]]) - top
         offsets.append(ends)
         lengths.append(np.sqrt((ends ** 2).sum(axis=1)).max())
-    return np.concatenate(offsets), float(np.mean(lengths))
+    return np.concatenate(offsets), max(float(np.mean(lengths)), 1e-9)
 
 
 def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost, largest):

@@ -28,7 +28,9 @@ and so is no freedom of its own. Out of the plane: root yaw (about subject y, on
 root depth (along subject z, held near the Subject Plane; on) and leg abduction (about
 subject x; off); the tail is tracked unless `track_tail` is off. Before the fit, the whole body
 is shifted to where its silhouette overlaps the mask best (fast subjects); joint pins, when the
-artist gives them, are soft residuals.
+artist gives them, are soft residuals. Each frame also offers each leg pair's other labelling,
+refitted, for the relabelling over the whole run that TrackRun does when a run ends
+(core.leg_labels).
 
 Same entry points as core.paper_tracker: start_tracking(...) -> state, track_frame(...) ->
 result with .basis, .fit_score, .component_valid, .state, plus .confidence and .flagged.
