@@ -503,13 +503,12 @@ class _FrameFit:
         tested = np.broadcast_to(bones, steps.shape).ravel()
         return turned, ~limits.violations(turned.reshape(-1, 4, 4), tested).reshape(steps.shape)
 
-    def refit(self, reference, delta, iterations=None, rival=None):
-        """A hypothesis: `delta` applied to the linearization `reference` within the joint limits,
+    def refit(self, basis, world, delta, iterations=None, rival=None):
+        """A hypothesis: `delta` applied to the pose (basis, world) within the joint limits,
         refitted for `iterations` steps (default `swap_iterations`) on its own outline. Returns it
         and its total increment (the applied step not included: a hypothesis's jump is not
         carried on as motion). rival: the data cost it must come near (see `solve`)."""
-        basis, world, _ = self.step_with_limits(reference.basis, reference.world, delta,
-                                                LimitTest(self.model, reference.basis))
+        basis, world, _ = self.step_with_limits(basis, world, delta, LimitTest(self.model, basis))
         return self.solve(basis, world, iterations or self.settings.swap_iterations, final_outline=False, rival=rival)
 
     def with_outline(self, linearization):
@@ -796,7 +795,8 @@ def _reach_uncovered(fit, best, motion):
         delta = reach_increment(fit, reference.world, leg, pixel)
         if not delta.any():
             continue
-        other, other_total = fit.refit(reference, delta, settings.reach_iterations, rival=best.cost)
+        other, other_total = fit.refit(reference.basis, reference.world, delta, settings.reach_iterations,
+                                       rival=best.cost)
         if other.cost < best.cost * (1 - settings.swap_margin):
             best = fit.with_outline(other)
             motion = reference_motion + other_total
@@ -860,9 +860,7 @@ def other_labellings(model, basis, cost, mask, P, subject_frame, settings, side_
         if not delta.any():
             options.append(None)
             continue
-        # as fit.refit from the tracked pose, whose data cost is known
-        swapped, turned, _ = fit.step_with_limits(basis, world, delta, LimitTest(model, basis))
-        other, _ = fit.solve(swapped, turned, settings.relabel_iterations, final_outline=False)
+        other, _ = fit.refit(basis, world, delta, settings.relabel_iterations)
         options.append((other.basis.copy(), other.cost / max(cost, 1e-12) - 1.0))
     return tuple(options)
 
@@ -926,7 +924,7 @@ def _track_one(model, previous, mask, P, subject_frame, settings, pins, field_):
                 delta = swapped_increment(model, reference.world, fit.freedoms, fit.axes_at(reference.world), pair, skip)
                 if not delta.any():
                     continue
-                other, other_total = fit.refit(reference, delta)
+                other, other_total = fit.refit(reference.basis, reference.world, delta)
                 base = max(reference.cost, 1e-12)
                 closeness = 1.0 - min(abs(other.cost - reference.cost) / (settings.swap_margin * base), 1.0)
                 other_motion = _swap_velocity(model, fit.freedoms, reference_motion, pair, skip) + other_total

@@ -63,12 +63,12 @@ def walk():
 def hind_errors(model, bases, truth, projections):
     """Mean image distance (px) of the hind legs' bone ends from the truth, per frame."""
     legs = np.isin(model.components, [LEFT_HIND_LEG, RIGHT_HIND_LEG])
+    legs = np.concatenate([legs, legs])          # heads, then tails
     errors = []
     for basis, true, P in zip(bases, truth, projections):
         ends = [np.concatenate(joints_of(model, forward_kinematics(model.skeleton, b, root=model.armature_matrix), P))
                 for b in (basis, true)]
-        legs2 = np.concatenate([legs, legs])
-        errors.append(float(np.linalg.norm(ends[0][legs2] - ends[1][legs2], axis=1).mean()))
+        errors.append(float(np.linalg.norm(ends[0][legs] - ends[1][legs], axis=1).mean()))
     return np.array(errors)
 
 
