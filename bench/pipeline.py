@@ -27,22 +27,31 @@ SOLVERS = list(TRACKERS)
 
 
 def pin_tracks(clip, frame, targets, pixels, visible):
-    """Clip tracks named after bones at the annotated joints of `frame` (Fit Initial Pose reads
-    them as pins)."""
+    """Markers on `frame` at the annotated joints, on clip tracks named after bones (made where
+    the clip has none yet): Fit Initial Pose and the trackers read them as pins."""
     width, height = clip.size
     for k, (name, (bone, end)) in enumerate(targets.items()):
         if not visible[k]:
             continue
         x, y = pixels[k]
-        track = clip.tracking.tracks.new(name=bone if end == "head" else f"{bone} tail", frame=frame)
+        track_name = bone if end == "head" else f"{bone} tail"
+        track = clip.tracking.tracks.get(track_name) or clip.tracking.tracks.new(name=track_name, frame=frame)
         track.markers.insert_frame(frame, co=(x / width, 1.0 - y / height))
 
 
-def run(dataset_dir, reference, options):
-    """Run segmentation, fit and tracking on the dataset; returns predictions per frame."""
-    from contour_mocap.operators import capture as capture_module
-    from contour_mocap.operators import rig_bridge
+def track_forward(scene, initial, count, solver, motion):
+    """Track Forward from the fit frame to the end of the range, as the artist presses it;
+    returns its wall-clock seconds."""
+    started = time.perf_counter()
+    scene.frame_set(initial + 1)
+    if count > initial + 1:
+        run_operator(bpy.ops.contour_mocap.track_forward, frame_count=count - initial - 1, solver=solver, **motion)
+    return time.perf_counter() - started
 
+
+def run(dataset_dir, reference, options):
+    """Run segmentation, fit and tracking on the dataset; returns predictions per frame. The
+    scene stays loaded, so a caller can go on from it (bench.corrections)."""
     dataset = Dataset.open(dataset_dir)
     solver = options.get("solver") or SOLVERS[0]
     work = Path(options.get("work_dir") or tempfile.mkdtemp(prefix="contour_mocap_bench_"))
@@ -67,22 +76,37 @@ def run(dataset_dir, reference, options):
     started = time.perf_counter()
     run_operator(bpy.ops.contour_mocap.fit_initial_pose)
     fit_seconds = time.perf_counter() - started
-    started = time.perf_counter()
-    scene.frame_set(initial + 1)
-    if count > initial + 1:
-        run_operator(bpy.ops.contour_mocap.track_forward, frame_count=count - initial - 1, solver=solver,
-                     **options.get("motion", {}))
-    tracking_seconds = time.perf_counter() - started
+    tracking_seconds = track_forward(scene, initial, count, solver, options.get("motion", {}))
     last_run = dict(scene.get("contour_mocap_last_run", {}))
     bpy.ops.wm.save_mainfile()
+    return {
+        **read_back(context, count, initial, targets),
+        "segmentation_keys": [segment_from],
+        "blend": str(work / "scene.blend"),
+        "timings": {"segmentation_seconds": segmentation_seconds, "tracking_seconds": tracking_seconds,
+                    "fit_seconds": fit_seconds,
+                    # Track Forward's own time and the part spent inside the tracker
+                    "track_operator_seconds": float(last_run.get("seconds", float("nan"))),
+                    "tracker_core_seconds": float(last_run.get("tracker_seconds", float("nan")))},
+        "solver": solver,
+    }
 
+
+def read_back(context, count, initial, targets):
+    """The keyed armature on frames 0..count-1 (scene frames 1..count) read back and projected:
+    model silhouettes, the targets' joints in pixels, in-plane angles and the skeleton's bones."""
+    from contour_mocap.operators import capture as capture_module
+    from contour_mocap.operators import rig_bridge
+
+    scene = context.scene
     capture = capture_module.gather(context)
     model = capture.model
     skeleton = model.skeleton
     subject = capture.subject_frame
     frames = list(range(count))
     segmentation = [capture.mask(f + 1) for f in frames]
-    model_masks, joints, angles = [], {name: np.full((count, 2), np.nan) for name in names}, {n: np.full(count, np.nan) for n in skeleton.names}
+    model_masks, angles = [], {n: np.full(count, np.nan) for n in skeleton.names}
+    joints = {name: np.full((count, 2), np.nan) for name in targets}
     in_component = model.components >= 0
     skeleton_2d = np.full((count, int(in_component.sum()), 2, 2), np.nan)
     bone_index = {name: skeleton.index(bone) for name, (bone, _) in targets.items()}
@@ -105,17 +129,9 @@ def run(dataset_dir, reference, options):
             angles[name][f] = bone_angles[j]
     return {
         "frames": frames,
-        "segmentation_keys": [segment_from],
         "segmentation_masks": segmentation,
         "model_masks": model_masks,
         "joints_2d": joints,
         "angles": angles,
         "skeleton_2d": skeleton_2d,
-        "blend": str(work / "scene.blend"),
-        "timings": {"segmentation_seconds": segmentation_seconds, "tracking_seconds": tracking_seconds,
-                    "fit_seconds": fit_seconds,
-                    # Track Forward's own time and the part spent inside the tracker
-                    "track_operator_seconds": float(last_run.get("seconds", float("nan"))),
-                    "tracker_core_seconds": float(last_run.get("tracker_seconds", float("nan")))},
-        "solver": solver,
     }

@@ -175,15 +175,19 @@ def run(args):
     return 0
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(prog="bench.run", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    args = parser.parse_args(argv)
+def exit_status(run, args):
+    """run(args)'s status; bad input is one line on stderr naming what is wrong, and status 1."""
     try:
         return run(args)
     except InputError as error:
         print(f"bench: error: {error}", file=sys.stderr)
         return 1
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="bench.run", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return exit_status(run, parser.parse_args(argv))
 
 
 if __name__ == "__main__":

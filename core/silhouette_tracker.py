@@ -120,6 +120,7 @@ class SilhouetteState:
     velocity: np.ndarray      # (N,) last frame's increment in the freedoms' layout
     side_on: np.ndarray = None  # (3, 3) the root's world rotation when the body stood side-on in the plane
     beam: tuple = None        # (state of the other labelling, its summed cost, this track's, frames since the branch)
+    pinned: frozenset = frozenset()  # (bone, end) of the frame's joint pins
 
 
 @dataclass
@@ -139,10 +140,11 @@ class SilhouetteResult:
     runner_up: tuple = None        # (state, data cost) of the swap test's closest losing labelling, within beam_share
     switched: bool = False         # the beam's other labelling took over on this frame
     alternatives: tuple = None     # per leg pair (basis, extra cost share) of its other labelling, or None (other_labellings)
+    pinned: frozenset = frozenset()  # see SilhouetteState.pinned
 
     @property
     def state(self):
-        return SilhouetteState(self.basis, self.velocity, self.side_on, self.beam)
+        return SilhouetteState(self.basis, self.velocity, self.side_on, self.beam, self.pinned)
 
 
 def freedoms_of(model, settings):
@@ -658,6 +660,13 @@ def swapped_increment(model, world, freedoms, axes, pair, skip=0):
     return delta
 
 
+def _pinned_pair(fit, pair):
+    """A pin on either leg of the pair: the artist says which leg is which, so the other labelling
+    is worth a refit even where the legs are apart (a pair tracked exchanged, pinned right, is too
+    far from its pins for the fit to pass one leg through the other)."""
+    return fit.pins is not None and bool(np.isin(fit.model.components[fit.pins[0]], pair).any())
+
+
 def legs_overlap(fit, world, pair):
     """True when the two legs' projected bones come within `swap_overlap_px` of each other
     (legs meeting at the hips count: re-fitting the other labelling there is cheap insurance)."""
@@ -851,13 +860,15 @@ def other_labellings(model, basis, cost, mask, P, subject_frame, settings, side_
     """Each leg pair's other labelling at a tracked pose `basis` (of data `cost`, on its own
     outline), for the run's relabelling (core.leg_labels): the pair's in-plane joint angles
     exchanged and refitted for `relabel_iterations` steps. Per pair: (basis, its data cost over
-    the tracked pose's, minus 1), or None where the exchange changes nothing."""
+    the tracked pose's, minus 1), or None where the exchange changes nothing or a leg of the
+    pair is pinned (the artist's pins decide its labels there, and the run's relabelling keeps
+    them: otherwise the motion term, seeing the correction's jump, undid it)."""
     fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on, field_)
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     options = []
     for pair in LEG_PAIRS:
         delta = swapped_increment(model, world, fit.freedoms, fit.axes_at(world), pair)
-        if not delta.any():
+        if not delta.any() or _pinned_pair(fit, pair):
             options.append(None)
             continue
         other, _ = fit.refit(basis, world, delta, settings.relabel_iterations)
@@ -916,7 +927,7 @@ def _track_one(model, previous, mask, P, subject_frame, settings, pins, field_):
     swapped, ambiguity, runner_up = [], 0.0, None
     if settings.swap_test:
         for pair in LEG_PAIRS:
-            if not legs_overlap(fit, best.world, pair):
+            if not (legs_overlap(fit, best.world, pair) or _pinned_pair(fit, pair)):
                 continue
             fit.counts["swap_tests"] += 1
             reference, reference_motion = best, motion
@@ -944,12 +955,20 @@ def _track_one(model, previous, mask, P, subject_frame, settings, pins, field_):
         best, motion = _turned_round(fit, best, motion)
     if settings.reach_share > 0:
         best, motion = _reach_uncovered(fit, best, motion)
+    pinned = frozenset((int(p.bone), p.end) for p in pins or ())
+    # a joint pinned here and not on the last frame: the artist's correction of a pose that was
+    # wrong by an unknown amount, so how far the pins moved it is not motion to predict again
+    # (carried on, it overshoots the next frames: docs/tracker_beyond.md, "Corrections")
+    correction = bool(pinned - getattr(previous, "pinned", frozenset()))
+    if correction:
+        motion = np.zeros_like(motion)
     errors, valid = best.component_errors()
     iou = best.iou(fit)
     confidence = _confidence(iou, best.mean_residual(), ambiguity, settings)
     counts = dict(fit.counts)
     if runner_up is not None:       # its gap taken over this track's final cost
-        runner_up = (SilhouetteState(runner_up[1], runner_up[2], side_on), best.cost + runner_up[0])
+        velocity = np.zeros_like(runner_up[2]) if correction else runner_up[2]
+        runner_up = (SilhouetteState(runner_up[1], velocity, side_on, pinned=pinned), best.cost + runner_up[0])
     return SilhouetteResult(best.basis.copy(), errors, iou, valid, counts, confidence,
                             confidence < settings.min_confidence, tuple(swapped), motion, side_on,
-                            best.cost, None, runner_up)
+                            best.cost, None, runner_up, pinned=pinned)

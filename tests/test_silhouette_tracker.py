@@ -163,12 +163,9 @@ def test_optional_freedoms_and_untracked_tail(gallop):
         assert np.array_equal(result.basis[tail], bases[0][tail])
 
 
-def test_joint_pins_pull_bone_ends_onto_their_markers(gallop):
-    """Pins (the artist's clip tracks named after bones) on every frame: from a start with both
-    leg pairs swapped, the pinned paws land on the markers; without pins they stay off."""
-    from contour_mocap.core.fit import Pin, joints_of
-    from contour_mocap.core.track_run import TrackRun
-
+def _swapped_start(gallop):
+    """The gallop's first pose with both leg pairs swapped (a fit on frame 0 to turn them with),
+    and each leg's lowest bone (its paw)."""
     model, bases, projections, masks = gallop
     fit = silhouette_tracker._FrameFit(model, masks[0], projections[0], SUBJECT,
                                        silhouette_tracker.SilhouetteTrackerSettings())
@@ -177,6 +174,17 @@ def test_joint_pins_pull_bone_ends_onto_their_markers(gallop):
         delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
         basis, world = silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.plane_axes)
     paws = [int(max(np.flatnonzero(model.components == c), key=lambda b: model.depth[b])) for c in (2, 3, 4, 5)]
+    return fit, basis, paws
+
+
+def test_joint_pins_pull_bone_ends_onto_their_markers(gallop):
+    """Pins (the artist's clip tracks named after bones) on every frame: from a start with both
+    leg pairs swapped, the pinned paws land on the markers; without pins they stay off."""
+    from contour_mocap.core.fit import Pin, joints_of
+    from contour_mocap.core.track_run import TrackRun
+
+    model, bases, projections, masks = gallop
+    fit, basis, paws = _swapped_start(gallop)
 
     def truth(frame):
         heads, _ = joints_of(model, fit.world_of(bases[frame]), projections[frame])
@@ -195,6 +203,44 @@ def test_joint_pins_pull_bone_ends_onto_their_markers(gallop):
     print("paw error (px) without pins", np.round(errors[False], 2), "with pins", np.round(errors[True], 2))
     assert errors[True].max() < 3.0
     assert errors[True].mean() < 0.5 * errors[False].mean()
+
+
+def test_a_correction_by_pins_is_not_carried_on_as_motion(gallop):
+    """Both leg pairs start swapped and the artist pins the paws on frame 1 only: the pins put
+    them right there, and the jump they made is a correction of a wrong pose, not the animal's
+    motion, so frame 1 hands on no velocity (carried on, it overshot the next frames: the Fox
+    Walk's PCK@0.1 fell with two corrected frames, bench.corrections), and offers no other leg
+    labelling to the run's relabelling. Pins that go on from frame to frame (a clip track on a
+    paw) are motion and carry it."""
+    from contour_mocap.core.fit import Pin, joints_of
+    from contour_mocap.core.track_run import TrackRun
+
+    model, bases, projections, masks = gallop
+    fit, basis, paws = _swapped_start(gallop)
+
+    def truth(frame):
+        return joints_of(model, fit.world_of(bases[frame]), projections[frame])[0][paws]
+
+    def pins_of(frames):
+        return lambda frame: [Pin(bone, "head", x, y) for bone, (x, y) in zip(paws, truth(frame))] if frame in frames else []
+
+    states = []
+    run = TrackRun(model, 0, basis, [1, 2, 3], masks.__getitem__, projections.__getitem__, SUBJECT,
+                   pins_of=pins_of({1}))
+    while not run.finished:
+        run.step()
+        states.append(run._state)
+    pinned = joints_of(model, fit.world_of(run.done[0].basis), projections[1])[0][paws]
+    assert np.linalg.norm(pinned - truth(1), axis=1).max() < 3.0
+    assert not states[0].velocity.any() and states[1].velocity.any()
+    # the pins decide the legs' labels on their frame: no other labelling for the run's relabelling
+    assert run.done[0].alternatives == (None, None) and run.done[1].alternatives != (None, None)
+
+    run = TrackRun(model, 0, bases[0], [1, 2, 3], masks.__getitem__, projections.__getitem__, SUBJECT,
+                   pins_of=pins_of({1, 2, 3}))
+    run.step()
+    run.step()
+    assert run._state.velocity.any()        # frame 2's pins were frame 1's too: its motion is carried
 
 
 def test_a_leg_folded_into_the_body_is_brought_back_by_its_partner(gallop):
