@@ -26,7 +26,7 @@ demo: venv
 
 bench: venv
 	$(PY) -m bench.run_all
-	$(PY) -m bench.corrections --dataset davis:dog --budget 2 4 8 --out bench_out/corrections_davis_dog.json
+	$(PY) -m bench.corrections --dataset davis:dog --budget 2 4 8 --joints all --fix refit --out bench_out/corrections_davis_dog.json
 	$(PY) -m bench.corrections --dataset gltf:Fox.glb:Walk --budget 2 4 8 --out bench_out/corrections_fox.json
 	FUZZ_EXAMPLES=20000 $(PY) -m pytest tests/test_fuzz_parsers.py -q
 	$(PY) -m bench.long_footage

@@ -1,25 +1,30 @@
-"""What the artist's corrections buy: the whole pipeline, then joint pins on a few frames and
-Track Forward again, as the user guide's Track step describes (a clip track named after a bone
-pulls that joint to its marker on every frame it has one).
+"""What the artist's corrections buy: the whole pipeline, then joint pins on a few frames, as
+the user guide describes (a clip track named after a bone pulls that joint to its marker on
+every frame it has one), and one of the artist's two ways on from there.
 
-    .venv/bin/python -m bench.corrections --dataset davis:dog --budget 1 2 4 --out bench_out/corrections_dog.json
-        [--joints paws|legs] [--choose even|flagged]
+    .venv/bin/python -m bench.corrections --dataset davis:dog --budget 2 4 8 --out bench_out/corrections_dog.json
+        [--joints paws|legs|all] [--choose even|flagged] [--fix retrack|refit]
 
 The artist is simulated from the dataset's annotated joints: on each corrected frame a marker
 on every annotated joint of the chosen kind (`paws`: each leg's lowest scored joint, four
-clicks a frame; `legs`: every scored leg joint). Which frames:
-- `even`: `budget` annotated frames spread evenly over the tracked range, pinned at once and
-  tracked once (one row per budget, each from the uncorrected run's scene);
-- `flagged`: the artist's loop with the check markers: pin the first flagged annotated frame
-  not pinned yet, track again, repeat (one row per round, up to the largest budget; it stops
-  early when no annotated frame is flagged).
-Each row scores PCK over every tracked annotated frame, and over the frames not pinned (what
+clicks a frame; `legs`: every scored leg joint; `all`: every scored joint). Then
+- `--fix retrack`: Track Forward again from the fit frame, the pins in place;
+- `--fix refit`: Fit Initial Pose on each corrected frame from its tracked pose with the pins
+  (bone scales kept; it keys the pose as the artist's), then Propagate Correction from each.
+Which frames:
+- `even`: `budget` annotated frames spread evenly over the tracked range (one row per budget,
+  each from the uncorrected run's saved scene);
+- `flagged`: the artist's loop with the check markers: correct the first flagged annotated
+  frame not corrected yet, repeat (one row per round, up to the largest budget; it stops early
+  when no annotated frame is flagged).
+Each row scores PCK over every tracked annotated frame, and over the frames not corrected (what
 the corrections carried to the frames around them).
 """
 
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import bpy
@@ -35,7 +40,9 @@ from .run import (DEFAULT_CACHE, DEFAULT_DATA_ROOT, exit_status, load_pipeline, 
 
 def pin_targets(targets, scored, model, kind):
     """The joint targets an artist pins on a corrected frame: per leg its lowest scored joint
-    (`paws`), or every scored leg joint (`legs`)."""
+    (`paws`), every scored leg joint (`legs`), or every scored joint (`all`)."""
+    if kind == "all":
+        return {name: target for name, target in targets.items() if name in scored}
     skeleton = model.skeleton
     chosen = {}
     for leg in LEGS:
@@ -58,53 +65,70 @@ def evenly(frames, count):
 
 
 class Corrections:
-    """The scene the pipeline left loaded, with pins added and removed and Track Forward run again."""
+    """The scene the pipeline saved, reopened for each set of corrections: pins added, then
+    Track Forward again (`retrack`) or each corrected frame refitted and propagated (`refit`)."""
 
     def __init__(self, dataset, reference, result, options):
-        from contour_mocap.operators import capture as capture_module
-
         self.dataset, self.reference, self.options = dataset, reference, options
-        self.context = bpy.context
-        self.scene = self.context.scene
-        self.clip = self.scene.active_clip
-        self.count, self.solver = len(result["frames"]), result["solver"]
+        self.blend, self.count, self.solver = result["blend"], len(result["frames"]), result["solver"]
         self.initial = dataset.initial_frame
         self.targets = {name: tuple(value) for name, value in options["joint_targets"].items()}
-        self.model = capture_module.gather(self.context).model
-        pixels, visible = dataset.joints_2d()
-        scored = set(scored_joints(dataset, reference))
-        self.pinned_targets = pin_targets(self.targets, scored, self.model, options["joints"])
-        self.pixels, self.visible = pixels, visible
-        self.annotated = [f for f in range(self.initial + 1, self.count) if visible[f].any()]
-        self._markers = []          # (track, scene frame) of every pin added
+        self.pixels, self.visible = dataset.joints_2d()
+        self.annotated = [f for f in range(self.initial + 1, self.count) if self.visible[f].any()]
+        self._attach()
+        self.pinned_targets = pin_targets(self.targets, set(scored_joints(dataset, reference)), self.capture.model,
+                                          options["joints"])
+
+    def _attach(self):
+        from contour_mocap.operators import capture as capture_module
+
+        self.context = bpy.context
+        self.scene = self.context.scene
+        self.capture = capture_module.gather(self.context)
+
+    def reset(self):
+        """Back to the uncorrected run: its saved scene reopened."""
+        bpy.ops.wm.open_mainfile(filepath=self.blend)
+        self._attach()
 
     def pin(self, frames):
         from .pipeline import pin_tracks
 
         order = [self.dataset.joint_names.index(name) for name in self.pinned_targets]
         for f in frames:
-            before = {t.name: len(t.markers) for t in self.clip.tracking.tracks}
-            pin_tracks(self.clip, f + 1, self.pinned_targets, self.pixels[f][order], self.visible[f][order])
-            self._markers += [(t.name, f + 1) for t in self.clip.tracking.tracks
-                              if len(t.markers) > before.get(t.name, 0)]
+            pin_tracks(self.capture.clip, f + 1, self.pinned_targets, self.pixels[f][order], self.visible[f][order])
 
-    def unpin(self):
-        for name, frame in self._markers:
-            self.clip.tracking.tracks[name].markers.delete_frame(frame)
-        self._markers = []
+    def retrack(self, frames):
+        """Track Forward again from the fit, the pins on `frames` in place."""
+        from .pipeline import track_forward
 
-    def track(self):
-        from .pipeline import read_back, track_forward
+        return track_forward(self.scene, self.initial, self.count, self.solver, self.options["motion"])
 
-        seconds = track_forward(self.scene, self.initial, self.count, self.solver, self.options["motion"])
-        return read_back(self.context, self.count, self.initial, self.targets), seconds
+    def refit(self, frames):
+        """The artist's other way: on each corrected frame Fit Initial Pose from the tracked pose
+        with the pins (bone scales kept), which keys it as the artist's, then Propagate
+        Correction from each, forward and backward up to the neighbouring keys."""
+        from contour_mocap.commands.blend_session import run_operator
+
+        started = time.perf_counter()
+        self.context.view_layer.objects.active = self.capture.armature
+        for f in sorted(frames):
+            self.scene.frame_set(f + 1)
+            run_operator(bpy.ops.contour_mocap.fit_initial_pose, fit_bone_scales=False)
+        for f in sorted(frames):
+            self.scene.frame_set(f + 1)
+            run_operator(bpy.ops.contour_mocap.propagate_correction, solver=self.solver, **self.options["motion"])
+        return time.perf_counter() - started
 
     def flagged(self):
         from contour_mocap.operators.tracking import flagged_frames
 
         return [frame - 1 for frame in flagged_frames(self.scene)]
 
-    def row(self, result, pinned, seconds=None):
+    def row(self, pinned, seconds):
+        from .pipeline import read_back
+
+        result = read_back(self.context, self.count, self.initial, self.targets)
         later = [k for k in range(self.count) if k > self.initial]
         free = [k for k in later if k not in set(pinned)]
         all_01, all_02, joints = pck_scores(self.dataset, result, later, self.reference)
@@ -114,7 +138,7 @@ class Corrections:
                "pck_0.1_unpinned": free_01, "pck_0.2_unpinned": free_02, "pck_joints_unpinned": free_joints,
                "silhouette_iou_mean": mask_scores(self.dataset, result, later)[1],
                "flagged": len(flagged), "flagged_annotated": sorted(set(flagged) & set(self.annotated)),
-               "tracking_seconds": seconds}
+               "seconds": seconds}
         print(json.dumps(row), flush=True)
         return row
 
@@ -127,13 +151,14 @@ def run(args):
                "solver": args.solver, "motion": {"turns": True, "depth": True}, "joints": args.joints}
     result = pipeline.run(dataset.root, reference, options)
     session = Corrections(dataset, reference, result, options)
-    rows = [session.row(result, [], result["timings"]["tracking_seconds"])]
+    correct = session.retrack if args.fix == "retrack" else session.refit
+    rows = [session.row([], result["timings"]["tracking_seconds"])]
     if args.choose == "even":
         for budget in args.budget:
-            session.unpin()
+            session.reset()
             pinned = evenly(session.annotated, budget)
             session.pin(pinned)
-            rows.append(_tracked_row(session, pinned))
+            rows.append(session.row(pinned, correct(pinned)))
     else:
         pinned = []
         for _ in range(max(args.budget)):
@@ -142,8 +167,8 @@ def run(args):
                 break
             pinned.append(candidates[0])
             session.pin(pinned[-1:])
-            rows.append(_tracked_row(session, pinned))
-    report = {"dataset": dataset.name, "reference": reference, "joints": args.joints,
+            rows.append(session.row(pinned, correct(pinned[-1:])))
+    report = {"dataset": dataset.name, "reference": reference, "joints": args.joints, "fix": args.fix,
               "pinned_joints": list(session.pinned_targets), "choose": args.choose,
               "annotated_frames": session.annotated, "rows": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -151,17 +176,15 @@ def run(args):
     return 0
 
 
-def _tracked_row(session, pinned):
-    result, seconds = session.track()
-    return session.row(result, pinned, seconds)
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="bench.corrections", description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", required=True, help="davis:<sequence>, gltf:<file.glb>:<action> or demo")
     parser.add_argument("--out", required=True, type=Path, help="JSON file for the rows")
     parser.add_argument("--budget", type=int, nargs="+", default=[1, 2, 4], help="how many frames are corrected")
-    parser.add_argument("--joints", choices=("paws", "legs"), default="paws", help="which joints the artist pins")
+    parser.add_argument("--joints", choices=("paws", "legs", "all"), default="paws", help="which joints the artist pins")
+    parser.add_argument("--fix", choices=("retrack", "refit"), default="retrack",
+                        help="Track Forward again with the pins, or Fit Initial Pose on each corrected frame "
+                             "and Propagate Correction from it")
     parser.add_argument("--choose", choices=("even", "flagged"), default="even", help="which frames are corrected")
     parser.add_argument("--reference", help="default_dog or a .glb/.fbx rig (default: the dataset's own rig)")
     parser.add_argument("--solver", help="tracker to run (default: the pipeline's own)")

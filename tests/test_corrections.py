@@ -33,6 +33,7 @@ def test_paws_pins_and_their_markers_on_two_frames_reach_the_tracker(blender, tm
     assert set(paws) == {"upper_left_3", "upper_right_3", "lower_left_3", "lower_right_3"}
     legs = pin_targets(TARGETS, scored, model, "legs")
     assert set(legs) == set(scored) - {"nose"}          # a leg's unscored joint is not pinned either
+    assert set(pin_targets(TARGETS, scored, model, "all")) == scored
 
     folder = tmp_path / "frames"
     folder.mkdir()
