@@ -164,8 +164,8 @@ def test_optional_freedoms_and_untracked_tail(gallop):
 
 
 def _swapped_start(gallop):
-    """The gallop's first pose with both leg pairs swapped (a fit on frame 0 to turn them with),
-    and each leg's lowest bone (its paw)."""
+    """The frame-0 fit that swaps, the gallop's first pose with both leg pairs swapped, and each
+    leg's lowest bone (its paw)."""
     model, bases, projections, masks = gallop
     fit = silhouette_tracker._FrameFit(model, masks[0], projections[0], SUBJECT,
                                        silhouette_tracker.SilhouetteTrackerSettings())
@@ -213,7 +213,6 @@ def test_a_correction_by_pins_is_not_carried_on_as_motion(gallop):
     labelling to the run's relabelling. Pins that go on from frame to frame (a clip track on a
     paw) are motion and carry it."""
     from contour_mocap.core.fit import Pin, joints_of
-    from contour_mocap.core.track_run import TrackRun
 
     model, bases, projections, masks = gallop
     fit, basis, paws = _swapped_start(gallop)
@@ -224,23 +223,26 @@ def test_a_correction_by_pins_is_not_carried_on_as_motion(gallop):
     def pins_of(frames):
         return lambda frame: [Pin(bone, "head", x, y) for bone, (x, y) in zip(paws, truth(frame))] if frame in frames else []
 
-    states = []
-    run = TrackRun(model, 0, basis, [1, 2, 3], masks.__getitem__, projections.__getitem__, SUBJECT,
-                   pins_of=pins_of({1}))
-    while not run.finished:
-        run.step()
-        states.append(run._state)
-    pinned = joints_of(model, fit.world_of(run.done[0].basis), projections[1])[0][paws]
+    settings = silhouette_tracker.SilhouetteTrackerSettings()
+    state = silhouette_tracker.start_tracking(model, basis, masks[0], projections[0], SUBJECT, settings)
+    results = []
+    for frame in (1, 2):
+        result = silhouette_tracker.track_frame(model, state, masks[frame], projections[frame], SUBJECT, settings,
+                                                pins=pins_of({1})(frame))
+        results.append(result)
+        state = result.state
+    pinned = joints_of(model, fit.world_of(results[0].basis), projections[1])[0][paws]
     assert np.linalg.norm(pinned - truth(1), axis=1).max() < 3.0
-    assert not states[0].velocity.any() and states[1].velocity.any()
+    assert not results[0].velocity.any() and results[1].velocity.any()
     # the pins decide the legs' labels on their frame: no other labelling for the run's relabelling
-    assert run.done[0].alternatives == (None, None) and run.done[1].alternatives != (None, None)
+    assert results[0].alternatives == (None, None) and results[1].alternatives != (None, None)
 
-    run = TrackRun(model, 0, bases[0], [1, 2, 3], masks.__getitem__, projections.__getitem__, SUBJECT,
-                   pins_of=pins_of({1, 2, 3}))
-    run.step()
-    run.step()
-    assert run._state.velocity.any()        # frame 2's pins were frame 1's too: its motion is carried
+    state = silhouette_tracker.start_tracking(model, bases[0], masks[0], projections[0], SUBJECT, settings)
+    for frame in (1, 2):
+        result = silhouette_tracker.track_frame(model, state, masks[frame], projections[frame], SUBJECT, settings,
+                                                pins=pins_of({1, 2})(frame))
+        state = result.state
+    assert result.velocity.any()        # frame 2's pins were frame 1's too: its motion is carried
 
 
 def test_a_leg_folded_into_the_body_is_brought_back_by_its_partner(gallop):
