@@ -73,8 +73,8 @@ class Corrections:
         self.blend, self.count, self.solver = result["blend"], len(result["frames"]), result["solver"]
         self.initial = dataset.initial_frame
         self.targets = {name: tuple(value) for name, value in options["joint_targets"].items()}
-        self.pixels, self.visible = dataset.joints_2d()
-        self.annotated = [f for f in range(self.initial + 1, self.count) if self.visible[f].any()]
+        visible = dataset.joints_2d()[1]
+        self.annotated = [f for f in range(self.initial + 1, self.count) if visible[f].any()]
         self._attach()
         self.pinned_targets = pin_targets(self.targets, set(scored_joints(dataset, reference)), self.capture.model,
                                           options["joints"])
@@ -92,11 +92,9 @@ class Corrections:
         self._attach()
 
     def pin(self, frames):
-        from .pipeline import pin_tracks
+        from .pipeline import pin_annotated
 
-        order = [self.dataset.joint_names.index(name) for name in self.pinned_targets]
-        for f in frames:
-            pin_tracks(self.capture.clip, f + 1, self.pinned_targets, self.pixels[f][order], self.visible[f][order])
+        pin_annotated(self.capture.clip, self.dataset, frames, self.pinned_targets)
 
     def retrack(self, frames):
         """Track Forward again from the fit, the pins on `frames` in place."""

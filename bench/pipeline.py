@@ -39,6 +39,15 @@ def pin_tracks(clip, frame, targets, pixels, visible):
         track.markers.insert_frame(frame, co=(x / width, 1.0 - y / height))
 
 
+def pin_annotated(clip, dataset, frames, targets):
+    """pin_tracks on the scene frame of each dataset frame in `frames` (index + 1), at that
+    frame's annotated joints of `targets` (the artist's pins, simulated from the ground truth)."""
+    pixels, visible = dataset.joints_2d()
+    order = [dataset.joint_names.index(name) for name in targets]
+    for f in frames:
+        pin_tracks(clip, f + 1, targets, pixels[f][order], visible[f][order])
+
+
 def track_forward(scene, initial, count, solver, motion):
     """Track Forward from the fit frame to the end of the range, as the artist presses it;
     returns its wall-clock seconds."""
@@ -68,10 +77,8 @@ def run(dataset_dir, reference, options):
 
     names = list(options.get("joint_targets", {}))
     targets = {name: tuple(options["joint_targets"][name]) for name in names}
-    all_pixels, all_visible = dataset.joints_2d()
-    order = [dataset.joint_names.index(name) for name in names]
     scene.frame_set(initial + 1)
-    pin_tracks(clip, initial + 1, targets, all_pixels[initial][order], all_visible[initial][order])
+    pin_annotated(clip, dataset, [initial], targets)
     context.view_layer.objects.active = armature
     started = time.perf_counter()
     run_operator(bpy.ops.contour_mocap.fit_initial_pose)

@@ -92,12 +92,9 @@ def _model_iou(bpy, dataset, frames):
 def _pin_joints(bpy, dataset):
     """The artist's joint pins on frame 1: clip tracks named after bones at the true joints."""
     from contour_mocap.bench.datasets.joint_targets import joint_targets
-    from contour_mocap.bench.pipeline import pin_tracks
+    from contour_mocap.bench.pipeline import pin_annotated
 
-    targets = joint_targets(dataset, "default_dog")
-    pixels, visible = dataset.joints_2d()
-    order = [dataset.joint_names.index(name) for name in targets]
-    pin_tracks(bpy.context.scene.active_clip, 1, targets, pixels[0][order], visible[0][order])
+    pin_annotated(bpy.context.scene.active_clip, dataset, [0], joint_targets(dataset, "default_dog"))
 
 
 def test_fit_then_track_keys_every_frame(blender, scene_file, tmp_path):
