@@ -20,6 +20,22 @@ caps one frame's term, so that one jump of the tracked legs (a glitch, not a bou
 crossing) does not buy a long stretch of a labelling the silhouette fits worse; extra_cost_t:
 how much more the other labelling's silhouette costs, as a share of the tracked pose's. The
 run's start pose (the artist's or the fit's) anchors the first frame's labelling.
+
+The pairs are decided one at a time, then together through the gait. A pair's labels may be
+wrong over a whole stride where its other labelling fits the silhouette worse (the Shiba Inu's
+hind legs held exchanged over frames 4-16), and neither its motion nor its data term can tell.
+In a regular gait the pairs keep a phase relation: the fore pair's swing (how far its left leg
+reaches ahead of its right, along the body's heading in the image) follows the hind pair's
+some frames later, with a fixed gain (a walk, a trot and a pace differ in the lag and the sign,
+so both are learned from the run, `gait_relation`). Where the run shows such a relation, each
+pair is decided again with one more term per frame,
+
+    gait_weight * (swing_t - gain * other pair's swing_(t + lag))^2 / var(swing),
+
+the other pair's labelling held, fore then hind, `GAIT_ROUNDS` times. It only couples the
+pairs: exchanging both pairs' labels keeps it, so the anchor and the data still decide which
+way round the legs are. A gallop's swings are too irregular for the relation, and frames where
+the body is seen end-on (`SIDE_ON`) show no swing; the pass leaves both alone.
 """
 
 import numpy as np
@@ -27,27 +43,104 @@ import numpy as np
 from .fit import joints_of
 from .skeleton import forward_kinematics
 
+GAIT_CORRELATION = 0.7   # the least correlation of the pairs' swings that counts as a gait
+GAIT_FRAMES = 20         # ... over at least this many frames
+GAIT_ROUNDS = 2          # passes over both pairs with the gait term
+SIDE_ON = 0.5            # body length seen (shoulder to hip, in leg lengths) below which a frame shows no swing
+
+
+def _leg_ends(model, heads, tails, component):
+    """(image position of the leg's top head, (k, 2) its bone heads and tails relative to it,
+    the leg's length: its farthest end from the top)."""
+    bones = np.flatnonzero(model.components == component)
+    top = heads[bones[np.argmin(model.depth[bones])]]
+    ends = np.concatenate([heads[bones], tails[bones]]) - top
+    return top, ends, np.sqrt((ends ** 2).sum(axis=1)).max()
+
 
 def leg_offsets(model, world, P, pair):
     """(K, 2) image positions of the pair's bone heads and tails relative to their leg's top
     head (both legs, left then right), and the legs' mean length in pixels."""
     heads, tails = joints_of(model, world, P)
-    offsets, lengths = [], []
-    for component in pair:
-        bones = np.flatnonzero(model.components == component)
-        top = heads[bones[np.argmin(model.depth[bones])]]
-        ends = np.concatenate([heads[bones], tails[bones]]) - top
-        offsets.append(ends)
-        lengths.append(np.sqrt((ends ** 2).sum(axis=1)).max())
-    return np.concatenate(offsets), max(float(np.mean(lengths)), 1e-9)
+    legs = [_leg_ends(model, heads, tails, component) for component in pair]
+    return np.concatenate([ends for _, ends, _ in legs]), max(float(np.mean([length for *_, length in legs])), 1e-9)
 
 
-def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost, largest):
+def body_heading(model, world, P, pairs):
+    """(2,) unit image direction from the hind legs' tops to the fore legs' tops, and that
+    distance in the legs' mean length (small where the body is seen end-on)."""
+    heads, tails = joints_of(model, world, P)
+    legs = [[_leg_ends(model, heads, tails, component) for component in pair] for pair in pairs]
+    fore, hind = (np.mean([top for top, _, _ in pair], axis=0) for pair in legs)
+    forward = fore - hind
+    distance = float(np.sqrt(forward @ forward))
+    length = np.mean([length for pair in legs for *_, length in pair])
+    return forward / max(distance, 1e-9), distance / max(float(length), 1e-9)
+
+
+def swing(offsets, heading):
+    """(T,) how far a pair's left leg reaches ahead of its right along the body's heading in
+    the image ((T, 2) unit, NaN where the body is end-on): the mean of its bone ends' offsets
+    (`leg_offsets`, left leg first) minus the right leg's. Exchanging the labels turns its sign."""
+    half = offsets.shape[1] // 2
+    ahead = offsets[:, :half].mean(axis=1) - offsets[:, half:].mean(axis=1)
+    return (ahead * heading).sum(axis=1)
+
+
+def stride(values, least):
+    """Frames of the strongest repeat of a series (NaN: not seen): the lag of its
+    autocorrelation's highest peak after its first fall below zero, each lag over at least
+    `least` frames seen at both ends; None when it never falls."""
+    seen = np.isfinite(values)
+    if np.count_nonzero(seen) < least:
+        return None
+    centred = np.where(seen, values - values[seen].mean(), 0.0)
+    correlation = []
+    for k in range(len(values)):
+        both = np.count_nonzero(seen[:len(values) - k] & seen[k:])
+        if both < least:
+            break
+        correlation.append(centred[:len(values) - k] @ centred[k:] / both)
+    below = np.flatnonzero(np.array(correlation) < 0)
+    if not len(below):
+        return None
+    return int(below[0] + np.argmax(correlation[below[0]:]))
+
+
+def gait_relation(fore, hind, least=GAIT_FRAMES, correlation=GAIT_CORRELATION):
+    """(lag, gain) with fore[t] ~ gain * hind[t + lag] for two pairs' swings (NaN: not seen),
+    or None when they show no gait.
+
+    The lag is found on the swings' sizes, which a pair's wrong labels leave as they are: the
+    lag, within a quarter stride, where |fore| and |hind| correlate best, at least `correlation`
+    over at least `least` frames. (A size repeats every half stride: the fore pair's.) The gain
+    and its sign come from the swings themselves, so from the labels most frames have."""
+    size_f, size_h = np.abs(fore), np.abs(hind)
+    half = stride(size_f, least)
+    if half is None:
+        return None
+    best = None
+    for lag in range(-(half // 2), half // 2 + 1):
+        t = np.arange(max(0, -lag), min(len(fore), len(hind) - lag))
+        t = t[np.isfinite(fore[t]) & np.isfinite(hind[t + lag])]
+        if len(t) < least:
+            continue
+        f, h = size_f[t], size_h[t + lag]
+        spread = np.sqrt(np.var(f) * np.var(h))
+        r = float(np.mean((f - f.mean()) * (h - h.mean())) / spread) if spread > 0 else 0.0
+        if r >= correlation and (best is None or r > best[0]):
+            f, h = fore[t], hind[t + lag]
+            best = (r, lag, float(f @ h / (h @ h)))
+    return None if best is None else best[1:]
+
+
+def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost, largest, gait_cost=None):
     """The labelling of each frame that minimizes the module's energy.
 
     tracked, other: (T, K, 2) offsets of the tracked and the other labelling, already divided by
     the legs' length; index 0 is the anchor (its labelling is kept). extra_cost: (T,), inf where
-    a frame has no other labelling. Returns (T,) bool: True where the other labelling is chosen.
+    a frame has no other labelling. gait_cost: (2, T) the gait term of each labelling (tracked,
+    other) or None. Returns (T,) bool: True where the other labelling is chosen.
     """
     count = len(tracked)
     chosen = np.zeros(count, np.int64)
@@ -59,6 +152,8 @@ def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost, larg
         positions = positions / np.sqrt(max(float(np.median((own ** 2).sum(axis=(1, 2)))), 1e-12))
     extra_cost = np.asarray(extra_cost, float)
     unary = np.stack([np.zeros(count), np.where(np.isfinite(extra_cost), data_weight * extra_cost, np.inf)])
+    if gait_cost is not None:
+        unary = unary + gait_cost
     # states over pairs of frames (labelling at t-1, labelling at t); cost of reaching each
     cost = np.full((2, 2), np.inf)
     cost[0, :] = unary[:, 1] + switch_cost * np.arange(2)
@@ -80,11 +175,13 @@ def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost, larg
     return chosen.astype(bool)
 
 
-def relabelled(model, start_basis, start_P, bases, alternatives, projections, pairs, data_weight, switch_cost, largest):
+def relabelled(model, start_basis, start_P, bases, alternatives, projections, pairs, data_weight, switch_cost, largest,
+               gait_weight=0.0):
     """The run's bases with each pair's labelling chosen over the whole run.
 
     bases: (T, J, 4, 4) tracked; alternatives: per frame, per pair (basis, extra cost share) or
-    None; projections: per frame 3x4. Returns (new bases, (T,) bool: the frame changed).
+    None; projections: per frame 3x4; pairs: the fore pair, then the hind pair; gait_weight:
+    the gait term's (0: each pair alone). Returns (new bases, (T,) bool: the frame changed).
     """
     bases = np.array(bases, np.float64)
     changed = np.zeros(len(bases), bool)
@@ -92,6 +189,27 @@ def relabelled(model, start_basis, start_P, bases, alternatives, projections, pa
         return bases, changed
     worlds = [forward_kinematics(model.skeleton, basis, root=model.armature_matrix) for basis in bases]
     start_world = forward_kinematics(model.skeleton, np.asarray(start_basis, np.float64), root=model.armature_matrix)
+    series = labelling_series(model, start_world, start_P, worlds, alternatives, projections, pairs)
+    weights = data_weight, switch_cost, largest
+    chosen = {p: choose_labellings(*series[p], *weights) for p in series}
+    if gait_weight > 0 and len(series) == 2:
+        headings = []
+        for world, P in zip([start_world] + worlds, [start_P] + list(projections)):
+            heading, length = body_heading(model, world, P, pairs)
+            headings.append(heading if length >= SIDE_ON else np.full(2, np.nan))
+        chosen = with_gait(series, np.array(headings), chosen, weights, gait_weight)
+    for p, pick in chosen.items():
+        bones = np.isin(model.components, pairs[p])
+        for t in np.flatnonzero(pick[1:]):
+            bases[t][bones] = alternatives[t][p][0][bones]
+        changed |= pick[1:]
+    return bases, changed
+
+
+def labelling_series(model, start_world, start_P, worlds, alternatives, projections, pairs):
+    """Per pair the rig has (by index in `pairs`): (tracked, other, extra) over the anchor and
+    the run's frames, as `choose_labellings` takes them."""
+    series = {}
     for p, pair in enumerate(pairs):
         if not all(np.any(model.components == component) for component in pair):
             continue
@@ -108,10 +226,33 @@ def relabelled(model, start_basis, start_P, bases, alternatives, projections, pa
             alternative = forward_kinematics(model.skeleton, option[0], root=model.armature_matrix)
             other.append(leg_offsets(model, alternative, P, pair)[0] / length)
             extra.append(option[1])
-        chosen = choose_labellings(np.array(tracked), np.array(other), np.array(extra), data_weight, switch_cost,
-                                   largest)[1:]
-        bones = np.isin(model.components, pair)
-        for t in np.flatnonzero(chosen):
-            bases[t][bones] = alternatives[t][p][0][bones]
-        changed |= chosen
-    return bases, changed
+        series[p] = (np.array(tracked), np.array(other), np.array(extra))
+    return series
+
+
+def with_gait(series, headings, chosen, weights, gait_weight):
+    """The fore (0) and hind (1) pairs' labellings decided again with the gait term (module
+    docstring), when the labellings chosen alone show a gait; otherwise `chosen` as it is.
+    headings: (T, 2) the body's image heading per frame (NaN: seen end-on)."""
+    swings = {p: np.stack([swing(tracked, headings), swing(other, headings)]) for p, (tracked, other, _) in series.items()}
+
+    def swing_of(p):
+        return np.where(chosen[p], swings[p][1], swings[p][0])
+
+    relation = gait_relation(swing_of(0), swing_of(1))
+    if relation is None:
+        return chosen
+    lag, gain = relation
+    count = len(headings)
+    for _ in range(GAIT_ROUNDS):
+        for p in (0, 1):
+            shift, scale = (lag, gain) if p == 0 else (-lag, 1.0 / gain)
+            source = np.arange(count) + shift
+            inside = (source >= 0) & (source < count)
+            expected = np.full(count, np.nan)
+            expected[inside] = scale * swing_of(1 - p)[source[inside]]
+            gap = swings[p] - expected
+            spread = max(float(np.nanvar(swing_of(p))), 1e-12)
+            cost = np.where(np.isfinite(gap), gait_weight * gap ** 2 / spread, 0.0)
+            chosen = {**chosen, p: choose_labellings(*series[p], *weights, gait_cost=cost)}
+    return chosen

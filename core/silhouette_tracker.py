@@ -104,6 +104,7 @@ class SilhouetteTrackerSettings:
     relabel_data_weight: float = 3.0    # the relabelling's weight on the other labelling's extra silhouette cost,
     relabel_switch_cost: float = 0.5    # ... its cost of each change of labelling,
     relabel_largest: float = 16.0       # ... and the most one frame's motion term counts (core.leg_labels)
+    relabel_gait_weight: float = 1.0    # ... and its term for the fore and hind pairs' phase relation in a gait (0: off)
 
     def __post_init__(self):
         if not 0 < self.scale <= 1:

@@ -128,7 +128,7 @@ class TrackRun:
         bases, changed = leg_labels.relabelled(
             self.model, self.start_basis, self.projection_of(self.start_frame), [t.basis for t in done],
             alternatives, projections, silhouette_tracker.LEG_PAIRS, settings.relabel_data_weight,
-            settings.relabel_switch_cost, settings.relabel_largest)
+            settings.relabel_switch_cost, settings.relabel_largest, settings.relabel_gait_weight)
         scores = {}
         for k in np.flatnonzero(changed):
             mask = self._mask(done[k].frame)

@@ -132,3 +132,112 @@ def test_a_track_run_relabels_once_and_keeps_the_start(walk):
                      solver="paper")
     paper.run()
     assert paper.relabel() == []
+
+
+def two_pairs(count, period=24.0, lag=4, jitter=0.0):
+    """(fore, hind) offsets of two swinging pairs in a walk: the fore pair's swing follows the
+    hind pair's `lag` frames later; `jitter`: noise of a tracker's legs frame to frame."""
+    hind = swinging_pair(count + lag, period)
+    rng = np.random.default_rng(7)
+    return [legs + rng.normal(0.0, jitter, legs.shape) for legs in (hind[:count], hind[lag:])]
+
+
+def test_the_gait_exchanges_back_a_pair_its_silhouette_holds_exchanged():
+    """The Shiba Inu's case: the hind pair's labels wrong over a swing where its other labelling
+    fits the silhouette a little worse, the legs jittering as tracked. Alone, the pair takes
+    back a part of the swing at most; with the fore pair's gait all of it, and the fore pair
+    keeps its right labels."""
+    defaults = silhouette_tracker.SilhouetteTrackerSettings()
+    weights = defaults.relabel_data_weight, defaults.relabel_switch_cost, defaults.relabel_largest
+    count = 48
+    fore, hind = two_pairs(count, jitter=0.05)
+    wrong = np.zeros(count, bool)
+    wrong[18:30] = True                  # a whole swing of the hind pair, crossing to crossing
+    hind_tracked = np.where(wrong[:, None, None], exchanged(hind), hind)
+    hind_extra = np.where(wrong, 0.5, 1.0)
+    hind_extra[0] = np.inf
+    fore_extra = np.full(count, 1.0)
+    fore_extra[0] = np.inf
+    series = {0: (fore, exchanged(fore), fore_extra), 1: (hind_tracked, exchanged(hind_tracked), hind_extra)}
+    alone = {p: leg_labels.choose_labellings(*series[p], *weights) for p in series}
+    assert not alone[0].any() and not np.array_equal(alone[1], wrong)
+    headings = np.tile([1.0, 0.0], (count, 1))
+    together = leg_labels.with_gait(series, headings, alone, weights, defaults.relabel_gait_weight)
+    assert not together[0].any()
+    assert np.array_equal(together[1], wrong)
+    # without a gait the pass changes nothing: pairs unrelated (one still), or a run too short
+    still = {0: (np.repeat(fore[:1], count, axis=0), exchanged(np.repeat(fore[:1], count, axis=0)), fore_extra),
+             1: series[1]}
+    assert leg_labels.with_gait(still, headings, alone, weights, defaults.relabel_gait_weight) is alone
+    short = {p: tuple(part[:leg_labels.GAIT_FRAMES] for part in series[p]) for p in series}
+    short_alone = {p: pick[:leg_labels.GAIT_FRAMES] for p, pick in alone.items()}
+    assert leg_labels.with_gait(short, headings[:leg_labels.GAIT_FRAMES], short_alone, weights,
+                                defaults.relabel_gait_weight) is short_alone
+    # frames seen end-on carry no swing: none seen, no gait
+    assert leg_labels.with_gait(series, np.full((count, 2), np.nan), alone, weights,
+                                defaults.relabel_gait_weight) is alone
+
+
+def test_the_gait_relation_of_a_walk():
+    """A walk's lag and gain come back from its swings, with a quarter of the hind pair's frames
+    exchanged too; a pace (the pairs in step) has lag 0; a trot's pairs swing opposite."""
+    fore, hind = two_pairs(48, lag=4)
+    heading = np.tile([1.0, 0.0], (48, 1))
+    swing_f, swing_h = leg_labels.swing(fore, heading), leg_labels.swing(hind, heading)
+    assert leg_labels.stride(swing_h, leg_labels.GAIT_FRAMES) == 24
+    lag, gain = leg_labels.gait_relation(swing_f, swing_h)
+    assert lag == -4 and gain == pytest.approx(1.0, abs=0.05)     # fore[t] = hind[t - 4]
+    exchanged_h = swing_h.copy()
+    exchanged_h[18:30] *= -1
+    lag, gain = leg_labels.gait_relation(swing_f, exchanged_h)
+    assert lag == -4 and 0.2 < gain < 1.0
+    assert leg_labels.gait_relation(swing_h, swing_h) == (0, pytest.approx(1.0))
+    assert leg_labels.gait_relation(swing_h, -swing_h) == (0, pytest.approx(-1.0))
+
+
+def test_the_husky_walk_shows_its_gait_and_keeps_its_labels():
+    """On a rig's walk (evaluated by Blender, 48 frames side-on) the pairs' swings show a gait,
+    and with the gait term the right labels stay where each pair's other labelling is offered
+    at no extra silhouette cost. With the hind pair's labels exchanged over a swing where the
+    silhouette prefers them so (the right labelling offered back at twice the extra cost of the
+    frames around), each pair alone keeps them and the gait takes them back."""
+    model, truth, projections, _ = side_clip(data_path("quaternius_animated_animals", "Husky.glb"), "Walk", 48,
+                                             WIDTH, HEIGHT)
+    settings = silhouette_tracker.SilhouetteTrackerSettings()
+    pairs = silhouette_tracker.LEG_PAIRS
+    fit = silhouette_tracker._FrameFit(model, np.ones((HEIGHT, WIDTH), bool), projections[0], SUBJECT, settings)
+
+    def exchanged_pose(basis, pair):
+        world = fit.world_of(basis)
+        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
+        return silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.plane_axes)[0]
+
+    def relabel(tracked, extra, gait_weight):
+        alternatives = [tuple((exchanged_pose(basis, pair), extra[f][p]) for p, pair in enumerate(pairs))
+                        for f, basis in enumerate(tracked[1:], start=1)]
+        return leg_labels.relabelled(model, truth[0], projections[0], tracked[1:], alternatives, projections[1:],
+                                     pairs, settings.relabel_data_weight, settings.relabel_switch_cost,
+                                     settings.relabel_largest, gait_weight)
+
+    worlds = [fit.world_of(basis) for basis in truth]
+    headings = np.array([leg_labels.body_heading(model, world, P, pairs)[0] for world, P in zip(worlds, projections)])
+    swings = [leg_labels.swing(np.array([leg_labels.leg_offsets(model, world, P, pair)[0]
+                                         for world, P in zip(worlds, projections)]), headings) for pair in pairs]
+    assert leg_labels.gait_relation(*swings) is not None
+    free = np.zeros((len(truth), 2))
+    bases, changed = relabel(truth, free, settings.relabel_gait_weight)
+    assert not changed.any()
+    cross = crossings(model, truth, projections)
+    start, stop = cross[1], cross[2]
+    tracked = truth.copy()
+    for f in range(start, stop):
+        tracked[f] = exchanged_pose(truth[f], pairs[1])
+    extra = np.ones((len(truth), 2))
+    extra[start:stop, 1] = 2.0
+    before = hind_errors(model, tracked[1:], truth[1:], projections[1:])
+    assert not relabel(tracked, extra, 0.0)[1].any()
+    bases, changed = relabel(tracked, extra, settings.relabel_gait_weight)
+    after = hind_errors(model, bases, truth[1:], projections[1:])
+    print("crossings", cross, "changed", np.flatnonzero(changed) + 1, "hind error", before.mean(), "->", after.mean())
+    assert np.array_equal(np.flatnonzero(changed) + 1, np.arange(start, stop))
+    assert after.mean() < 0.01 * before.mean()
