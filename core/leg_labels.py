@@ -45,6 +45,7 @@ from .skeleton import forward_kinematics
 
 GAIT_CORRELATION = 0.7   # the least correlation of the pairs' swings that counts as a gait
 GAIT_FRAMES = 20         # ... over at least this many frames
+GAIT_SIGN = 0.25         # ... and of the swings themselves at its lag, for its sign to be known
 GAIT_ROUNDS = 2          # passes over both pairs with the gait term
 SIDE_ON = 0.5            # body length seen (shoulder to hip, in leg lengths) below which a frame shows no swing
 
@@ -114,7 +115,9 @@ def gait_relation(fore, hind, least=GAIT_FRAMES, correlation=GAIT_CORRELATION):
     The lag is found on the swings' sizes, which a pair's wrong labels leave as they are: the
     lag, within a quarter stride, where |fore| and |hind| correlate best, at least `correlation`
     over at least `least` frames. (A size repeats every half stride: the fore pair's.) The gain
-    and its sign come from the swings themselves, so from the labels most frames have."""
+    and its sign come from the swings themselves, so from the labels most frames have; where
+    the swings at that lag correlate less than `GAIT_SIGN` either way, the labels are too mixed
+    to tell the sign, and there is no relation either."""
     size_f, size_h = np.abs(fore), np.abs(hind)
     half = stride(size_f, least)
     if half is None:
@@ -129,9 +132,15 @@ def gait_relation(fore, hind, least=GAIT_FRAMES, correlation=GAIT_CORRELATION):
         spread = np.sqrt(np.var(f) * np.var(h))
         r = float(np.mean((f - f.mean()) * (h - h.mean())) / spread) if spread > 0 else 0.0
         if r >= correlation and (best is None or r > best[0]):
-            f, h = fore[t], hind[t + lag]
-            best = (r, lag, float(f @ h / (h @ h)))
-    return None if best is None else best[1:]
+            best = (r, lag, t)
+    if best is None:
+        return None
+    _, lag, t = best
+    f, h = fore[t], hind[t + lag]
+    signed = float(np.mean((f - f.mean()) * (h - h.mean())) / np.sqrt(np.var(f) * np.var(h)))
+    if abs(signed) < GAIT_SIGN:
+        return None
+    return lag, float(f @ h / (h @ h))
 
 
 def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost, largest, gait_cost=None):

@@ -180,7 +180,8 @@ def test_the_gait_exchanges_back_a_pair_its_silhouette_holds_exchanged():
 
 def test_the_gait_relation_of_a_walk():
     """A walk's lag and gain come back from its swings, with a quarter of the hind pair's frames
-    exchanged too; a pace (the pairs in step) has lag 0; a trot's pairs swing opposite."""
+    exchanged too, and none with half of them; a pace (the pairs in step) has lag 0; a trot's
+    pairs swing opposite."""
     fore, hind = two_pairs(48, lag=4)
     heading = np.tile([1.0, 0.0], (48, 1))
     swing_f, swing_h = leg_labels.swing(fore, heading), leg_labels.swing(hind, heading)
@@ -191,6 +192,9 @@ def test_the_gait_relation_of_a_walk():
     exchanged_h[18:30] *= -1
     lag, gain = leg_labels.gait_relation(swing_f, exchanged_h)
     assert lag == -4 and 0.2 < gain < 1.0
+    mixed = swing_h.copy()
+    mixed[::2] *= -1                     # every other frame exchanged: no telling the sign
+    assert leg_labels.gait_relation(swing_f, mixed) is None
     assert leg_labels.gait_relation(swing_h, swing_h) == (0, pytest.approx(1.0))
     assert leg_labels.gait_relation(swing_h, -swing_h) == (0, pytest.approx(-1.0))
 
