@@ -27,14 +27,15 @@ hind legs held exchanged over frames 4-16), and neither its motion nor its data 
 In a regular gait the pairs keep a phase relation: the fore pair's swing (how far its left leg
 reaches ahead of its right, along the body's heading in the image) follows the hind pair's
 some frames later, with a fixed gain (a walk, a trot and a pace differ in the lag and the sign,
-so both are learned from the run, `gait_relation`). Where the run shows such a relation, each
-pair is decided again with one more term per frame,
+so both are learned from the run, `gait_relation`). Where the run shows such a relation, the
+energy gains one term per frame,
 
-    gait_weight * (swing_t - gain * other pair's swing_(t + lag))^2 / var(swing),
+    gait_weight * (fore swing_t - gain * hind swing_(t + lag))^2 / var(fore swing),
 
-the other pair's labelling held, fore then hind, `GAIT_ROUNDS` times. It only couples the
-pairs: exchanging both pairs' labels keeps it, so the anchor and the data still decide which
-way round the legs are. A gallop's swings are too irregular for the relation, and frames where
+and the pairs are decided again one at a time, the other held: of the two, the one whose
+energy falls more takes its new labelling, up to `GAIT_STEPS` times (`with_gait`). The term
+only couples the pairs: exchanging both pairs' labels keeps it, so the anchor and the data
+still decide which way round the legs are. A gallop's swings are too irregular for the relation, and frames where
 the body is seen end-on (`SIDE_ON`) show no swing; the pass leaves both alone.
 """
 
@@ -46,7 +47,7 @@ from .skeleton import forward_kinematics
 GAIT_CORRELATION = 0.7   # the least correlation of the pairs' swings that counts as a gait
 GAIT_FRAMES = 20         # ... over at least this many frames
 GAIT_SIGN = 0.25         # ... and of the swings themselves at its lag, for its sign to be known
-GAIT_ROUNDS = 2          # passes over both pairs with the gait term
+GAIT_STEPS = 4           # re-decisions of a pair with the gait term, at most
 SIDE_ON = 0.5            # body length seen (shoulder to hip, in leg lengths) below which a frame shows no swing
 
 
@@ -115,7 +116,8 @@ def gait_relation(fore, hind, least=GAIT_FRAMES, correlation=GAIT_CORRELATION):
     The lag is found on the swings' sizes, which a pair's wrong labels leave as they are: the
     lag, within a quarter stride, where |fore| and |hind| correlate best, at least `correlation`
     over at least `least` frames. (A size repeats every half stride: the fore pair's.) The gain
-    and its sign come from the swings themselves, so from the labels most frames have; where
+    is the ratio of the swings' sizes there, the same read either way (fore from hind, hind
+    from fore). Its sign comes from the swings themselves, so from the labels most frames have; where
     the swings at that lag correlate less than `GAIT_SIGN` either way, the labels are too mixed
     to tell the sign, and there is no relation either."""
     size_f, size_h = np.abs(fore), np.abs(hind)
@@ -140,7 +142,34 @@ def gait_relation(fore, hind, least=GAIT_FRAMES, correlation=GAIT_CORRELATION):
     signed = float(np.mean((f - f.mean()) * (h - h.mean())) / np.sqrt(np.var(f) * np.var(h)))
     if abs(signed) < GAIT_SIGN:
         return None
-    return lag, float(f @ h / (h @ h))
+    return lag, float(np.sign(signed) * np.sqrt((f @ f) / (h @ h)))
+
+
+def _terms(tracked, other, extra_cost, data_weight, gait_cost):
+    """Both labellings' positions (2, T, K, 2) in units of the tracked labelling's median
+    acceleration, and each frame's cost of each labelling (2, T)."""
+    count = len(tracked)
+    positions = np.stack([tracked, other])
+    if count > 2:
+        own = tracked[2:] - 2 * tracked[1:-1] + tracked[:-2]
+        positions = positions / np.sqrt(max(float(np.median((own ** 2).sum(axis=(1, 2)))), 1e-12))
+    extra_cost = np.asarray(extra_cost, float)
+    unary = np.stack([np.zeros(count), np.where(np.isfinite(extra_cost), data_weight * extra_cost, np.inf)])
+    return positions, unary if gait_cost is None else unary + gait_cost
+
+
+def labelling_energy(tracked, other, extra_cost, data_weight, switch_cost, largest, chosen, gait_cost=None):
+    """The module's energy of one labelling of every frame, `chosen` (T,) bool, as
+    `choose_labellings` minimizes it."""
+    positions, unary = _terms(tracked, other, extra_cost, data_weight, gait_cost)
+    pick = np.asarray(chosen, np.int64)
+    frames = np.arange(len(pick))
+    path = positions[pick, frames]
+    energy = unary[pick[1:], frames[1:]].sum() + switch_cost * np.count_nonzero(np.diff(pick))
+    if len(pick) > 2:
+        acceleration = path[2:] - 2 * path[1:-1] + path[:-2]
+        energy += np.minimum((acceleration ** 2).sum(axis=(1, 2)), largest).sum()
+    return float(energy)
 
 
 def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost, largest, gait_cost=None):
@@ -155,14 +184,7 @@ def choose_labellings(tracked, other, extra_cost, data_weight, switch_cost, larg
     chosen = np.zeros(count, np.int64)
     if count < 2:
         return chosen.astype(bool)
-    positions = np.stack([tracked, other])                       # (2, T, K, 2)
-    if count > 2:
-        own = tracked[2:] - 2 * tracked[1:-1] + tracked[:-2]
-        positions = positions / np.sqrt(max(float(np.median((own ** 2).sum(axis=(1, 2)))), 1e-12))
-    extra_cost = np.asarray(extra_cost, float)
-    unary = np.stack([np.zeros(count), np.where(np.isfinite(extra_cost), data_weight * extra_cost, np.inf)])
-    if gait_cost is not None:
-        unary = unary + gait_cost
+    positions, unary = _terms(tracked, other, extra_cost, data_weight, gait_cost)
     # states over pairs of frames (labelling at t-1, labelling at t); cost of reaching each
     cost = np.full((2, 2), np.inf)
     cost[0, :] = unary[:, 1] + switch_cost * np.arange(2)
@@ -242,26 +264,49 @@ def labelling_series(model, start_world, start_P, worlds, alternatives, projecti
 def with_gait(series, headings, chosen, weights, gait_weight):
     """The fore (0) and hind (1) pairs' labellings decided again with the gait term (module
     docstring), when the labellings chosen alone show a gait; otherwise `chosen` as it is.
-    headings: (T, 2) the body's image heading per frame (NaN: seen end-on)."""
+    headings: (T, 2) the body's image heading per frame (NaN: seen end-on).
+
+    The term couples frame t of the fore pair with frame t + lag of the hind pair. At each step
+    each pair is decided again with the other held, and the one of the two whose energy (its own
+    plus the term) falls more takes its new labelling; it stops when neither falls, so which
+    pair yields is what costs less, not an order."""
     swings = {p: np.stack([swing(tracked, headings), swing(other, headings)]) for p, (tracked, other, _) in series.items()}
 
-    def swing_of(p):
-        return np.where(chosen[p], swings[p][1], swings[p][0])
+    def swing_of(p, pick):
+        return np.where(pick, swings[p][1], swings[p][0])
 
-    relation = gait_relation(swing_of(0), swing_of(1))
+    relation = gait_relation(swing_of(0, chosen[0]), swing_of(1, chosen[1]))
     if relation is None:
         return chosen
     lag, gain = relation
     count = len(headings)
-    for _ in range(GAIT_ROUNDS):
+    spread = max(float(np.nanvar(swing_of(0, chosen[0]))), 1e-12)
+    fore_frames = np.arange(max(0, -lag), min(count, count - lag))     # fore frame t meets hind frame t + lag
+
+    def gait_cost(p, other_pick):
+        """(2, T) the term for each labelling of pair p on its frames, the other pair's held."""
+        cost = np.zeros((2, count))
+        held = swing_of(1 - p, other_pick)
+        if p == 0:
+            gap = swings[0][:, fore_frames] - gain * held[fore_frames + lag]
+            frames = fore_frames
+        else:
+            gap = held[fore_frames] - gain * swings[1][:, fore_frames + lag]
+            frames = fore_frames + lag
+        cost[:, frames] = np.where(np.isfinite(gap), gait_weight * gap ** 2 / spread, 0.0)
+        return cost
+
+    chosen = dict(chosen)
+    for _ in range(GAIT_STEPS):
+        best = None
         for p in (0, 1):
-            shift, scale = (lag, gain) if p == 0 else (-lag, 1.0 / gain)
-            source = np.arange(count) + shift
-            inside = (source >= 0) & (source < count)
-            expected = np.full(count, np.nan)
-            expected[inside] = scale * swing_of(1 - p)[source[inside]]
-            gap = swings[p] - expected
-            spread = max(float(np.nanvar(swing_of(p))), 1e-12)
-            cost = np.where(np.isfinite(gap), gait_weight * gap ** 2 / spread, 0.0)
-            chosen = {**chosen, p: choose_labellings(*series[p], *weights, gait_cost=cost)}
+            cost = gait_cost(p, chosen[1 - p])
+            pick = choose_labellings(*series[p], *weights, gait_cost=cost)
+            fall = (labelling_energy(*series[p], *weights, chosen[p], cost)
+                    - labelling_energy(*series[p], *weights, pick, cost))
+            if fall > 1e-9 and (best is None or fall > best[0]):
+                best = (fall, p, pick)
+        if best is None:
+            break
+        chosen[best[1]] = best[2]
     return chosen

@@ -191,7 +191,7 @@ def test_the_gait_relation_of_a_walk():
     exchanged_h = swing_h.copy()
     exchanged_h[18:30] *= -1
     lag, gain = leg_labels.gait_relation(swing_f, exchanged_h)
-    assert lag == -4 and 0.2 < gain < 1.0
+    assert lag == -4 and gain == pytest.approx(1.0, abs=0.05)
     mixed = swing_h.copy()
     mixed[::2] *= -1                     # every other frame exchanged: no telling the sign
     assert leg_labels.gait_relation(swing_f, mixed) is None
