@@ -35,8 +35,9 @@ energy gains one term per frame,
 and the pairs are decided again one at a time, the other held: of the two, the one whose
 energy falls more takes its new labelling, up to `GAIT_STEPS` times (`with_gait`). The term
 only couples the pairs: exchanging both pairs' labels keeps it, so the anchor and the data
-still decide which way round the legs are. A gallop's swings are too irregular for the relation, and frames where
-the body is seen end-on (`SIDE_ON`) show no swing; the pass leaves both alone.
+still decide which way round the legs are. A gallop's swings are too irregular for the
+relation, and frames where the body is seen end-on (`SIDE_ON`) show no swing; the pass
+leaves both alone.
 """
 
 import numpy as np
@@ -117,9 +118,9 @@ def gait_relation(fore, hind, least=GAIT_FRAMES, correlation=GAIT_CORRELATION):
     lag, within a quarter stride, where |fore| and |hind| correlate best, at least `correlation`
     over at least `least` frames. (A size repeats every half stride: the fore pair's.) The gain
     is the ratio of the swings' sizes there, the same read either way (fore from hind, hind
-    from fore). Its sign comes from the swings themselves, so from the labels most frames have; where
-    the swings at that lag correlate less than `GAIT_SIGN` either way, the labels are too mixed
-    to tell the sign, and there is no relation either."""
+    from fore). Its sign comes from the swings themselves, so from the labels most frames
+    have; where the swings at that lag correlate less than `GAIT_SIGN` either way, the labels
+    are too mixed to tell the sign, and there is no relation either."""
     size_f, size_h = np.abs(fore), np.abs(hind)
     half = stride(size_f, least)
     if half is None:
@@ -270,7 +271,8 @@ def with_gait(series, headings, chosen, weights, gait_weight):
     each pair is decided again with the other held, and the one of the two whose energy (its own
     plus the term) falls more takes its new labelling; it stops when neither falls, so which
     pair yields is what costs less, not an order."""
-    swings = {p: np.stack([swing(tracked, headings), swing(other, headings)]) for p, (tracked, other, _) in series.items()}
+    swings = {p: np.stack([swing(tracked, headings), swing(other, headings)])
+              for p, (tracked, other, _) in series.items()}
 
     def swing_of(p, pick):
         return np.where(pick, swings[p][1], swings[p][0])
