@@ -228,9 +228,7 @@ def test_the_husky_walk_shows_its_gait_and_keeps_its_labels():
     swings = [leg_labels.swing(np.array([leg_labels.leg_offsets(model, world, P, pair)[0]
                                          for world, P in zip(worlds, projections)]), headings) for pair in pairs]
     assert leg_labels.gait_relation(*swings) is not None
-    free = np.zeros((len(truth), 2))
-    bases, changed = relabel(truth, free, settings.relabel_gait_weight)
-    assert not changed.any()
+    assert not relabel(truth, np.zeros((len(truth), 2)), settings.relabel_gait_weight)[1].any()
     cross = crossings(model, truth, projections)
     start, stop = cross[1], cross[2]
     tracked = truth.copy()
