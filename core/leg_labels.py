@@ -110,6 +110,12 @@ def stride(values, least):
     return int(below[0] + np.argmax(correlation[below[0]:]))
 
 
+def _correlation(a, b):
+    """Pearson correlation of two series of the same length (0 where either is constant)."""
+    spread = np.sqrt(np.var(a) * np.var(b))
+    return float(np.mean((a - a.mean()) * (b - b.mean())) / spread) if spread > 0 else 0.0
+
+
 def gait_relation(fore, hind, least=GAIT_FRAMES, correlation=GAIT_CORRELATION):
     """(lag, gain) with fore[t] ~ gain * hind[t + lag] for two pairs' swings (NaN: not seen),
     or None when they show no gait.
@@ -131,16 +137,14 @@ def gait_relation(fore, hind, least=GAIT_FRAMES, correlation=GAIT_CORRELATION):
         t = t[np.isfinite(fore[t]) & np.isfinite(hind[t + lag])]
         if len(t) < least:
             continue
-        f, h = size_f[t], size_h[t + lag]
-        spread = np.sqrt(np.var(f) * np.var(h))
-        r = float(np.mean((f - f.mean()) * (h - h.mean())) / spread) if spread > 0 else 0.0
+        r = _correlation(size_f[t], size_h[t + lag])
         if r >= correlation and (best is None or r > best[0]):
             best = (r, lag, t)
     if best is None:
         return None
     _, lag, t = best
     f, h = fore[t], hind[t + lag]
-    signed = float(np.mean((f - f.mean()) * (h - h.mean())) / np.sqrt(np.var(f) * np.var(h)))
+    signed = _correlation(f, h)
     if abs(signed) < GAIT_SIGN:
         return None
     return lag, float(np.sign(signed) * np.sqrt((f @ f) / (h @ h)))
