@@ -42,6 +42,8 @@ def add_arguments(parser):
                         help="Track Forward without the Turns option (silhouette tracker)")
     parser.add_argument("--no-depth", dest="depth", action="store_false",
                         help="Track Forward without the Nearer / Farther option (silhouette tracker)")
+    parser.add_argument("--seg-scale", type=float, default=None,
+                        help="Segment Subject's Working Scale (default: the operator's own)")
 
 
 def default_reference(dataset):
@@ -161,10 +163,11 @@ def run(args):
     pipeline = load_pipeline()
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
                "data_root": str(args.data_root), "solver": args.solver,
-               "motion": {"turns": args.turns, "depth": args.depth}}
+               "motion": {"turns": args.turns, "depth": args.depth}, "seg_scale": args.seg_scale}
     result = pipeline.run(dataset.root, reference, options)
     finished = time.perf_counter()
     report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "motion": options["motion"],
+              "seg_scale": args.seg_scale,
               "frames": len(result["frames"]),
               **score(dataset, result, reference),
               "total_seconds": finished - built, "dataset_seconds": built - started,

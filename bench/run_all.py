@@ -27,6 +27,8 @@ TUNED = ("davis:dog", "davis:dog-agility", "gltf:Husky.glb:Walk", "gltf:Fox.glb:
 # Clips no setting was chosen on (added in the seventh session): how the trackers generalize.
 HELD_OUT = ("gltf:Husky.glb:Gallop", "gltf:Horse.glb:Walk", "gltf:ShibaInu.glb:Walk", "gltf:Horse.glb:Gallop")
 STANDARD = TUNED + HELD_OUT
+# thin-legged subjects, also segmented at a finer working scale (docs/segmentation.md, step 16)
+FINE_SEGMENTATION, FINE_SCALE = ("gltf:Horse.glb:Walk", "gltf:Horse.glb:Gallop"), 0.5
 OTHER_MODELS = ("Husky.glb",)       # reference rigs also tried on real footage
 DOC = REPO / "docs" / "benchmarks.md"
 BEGIN, END = "<!-- bench:results -->", "<!-- /bench:results -->"
@@ -39,8 +41,9 @@ COLUMNS = (("dataset", "dataset"), ("solver", "solver"), ("frames", "frames"),
 
 def variants(dataset):
     """(label, bench.run arguments) per row of a dataset: each tracker, then the silhouette
-    tracker without Nearer / Farther, then (real footage only: synthetic sets are tracked with
-    the rig that was filmed) with each of OTHER_MODELS as the reference."""
+    tracker without Nearer / Farther, on FINE_SEGMENTATION's clips segmented at FINE_SCALE,
+    then (real footage only: synthetic sets are tracked with the rig that was filmed) with each
+    of OTHER_MODELS as the reference."""
     try:
         pipeline = importlib.import_module("contour_mocap.bench.pipeline")
     except ModuleNotFoundError:
@@ -48,6 +51,9 @@ def variants(dataset):
     rows = [(solver, ["--solver", solver]) for solver in getattr(pipeline, "SOLVERS", [])]
     if "silhouette" in getattr(pipeline, "SOLVERS", []):
         rows.append(("silhouette, no depth", ["--solver", "silhouette", "--no-depth"]))
+        if dataset in FINE_SEGMENTATION:
+            rows.append((f"silhouette, segmentation at {FINE_SCALE}", ["--solver", "silhouette",
+                                                                       "--seg-scale", str(FINE_SCALE)]))
         if dataset.startswith("davis:"):
             rows += [(f"silhouette, {rig} model", ["--solver", "silhouette", "--reference", rig])
                      for rig in OTHER_MODELS]

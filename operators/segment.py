@@ -51,7 +51,9 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
     frame_start: IntProperty(name="Start", default=1, description="First frame (the one the start mask is drawn on)")
     frame_end: IntProperty(name="End", default=0, description="Last frame; 0 runs to the end of the clip")
     work_scale: FloatProperty(name="Working Scale", default=SegmentSettings().work_scale, min=0.1, max=1.0,
-                              description="Fraction of the frame size GrabCut and the flow run at")
+                              description="Fraction of the frame size GrabCut and the flow run at. "
+                                          "Thin legs on sharp footage (a horse): 0.5 keeps lower legs "
+                                          "and hooves, at half the speed; blurred footage does better at 0.35")
     show_overlay: BoolProperty(name="Show Mask", default=True, description="Draw the cached mask over the footage")
     overlay_opacity: FloatProperty(name="Opacity", default=0.4, min=0.0, max=1.0, subtype='FACTOR',
                                    description="How strongly the cached mask tints the footage")

@@ -2,6 +2,8 @@
 whose ground-truth joints, projected through the real Blender camera, land on its rendered
 ground-truth mask (camera conventions checked end to end)."""
 
+import argparse
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from contour_mocap.bench.datasets import badja, davis, demo, gltf
 from contour_mocap.bench.datasets.contract import Dataset
 from contour_mocap.bench.datasets.joint_targets import joint_targets, scored_joints
 from contour_mocap.bench import run_all
-from contour_mocap.bench.run import score
+from contour_mocap.bench.run import add_arguments, score
 from contour_mocap.core import metrics
 
 from conftest import DATA, data_path
@@ -166,6 +168,18 @@ def test_run_all_rewrites_only_its_results_section(tmp_path):
     assert "| davis:dog | - | 60 | 0.912 | 20.0 | 0.800 | 0.500 | 0.750 | - | 30.5 | 12.2 | 512.0 |" in text
     assert "| demo | - | failed: bench: error: no pipeline |" in text
     assert "nproc" in text and "tools/contour-mocap bench --dataset demo" in text
+
+
+def test_run_all_segments_the_horses_also_at_the_finer_scale():
+    """The thin-legged clips get a row segmented at FINE_SCALE, through bench.run's own option."""
+    horse = dict(run_all.variants("gltf:Horse.glb:Walk"))
+    assert horse["silhouette, segmentation at 0.5"] == ["--solver", "silhouette", "--seg-scale", "0.5"]
+    assert not any("segmentation at" in label for label, _ in run_all.variants("gltf:Fox.glb:Walk"))
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--dataset", "gltf:Horse.glb:Walk", "--out", "x.json",
+                              *horse["silhouette, segmentation at 0.5"]])
+    assert args.seg_scale == 0.5 and parser.parse_args(["--dataset", "demo", "--out", "x.json"]).seg_scale is None
 
 
 def test_segmentation_is_scored_apart_from_its_key_frames(tmp_path):
