@@ -29,6 +29,8 @@ def add_arguments(parser):
                              "writes OUT/translation/ too")
     parser.add_argument("--work-scale", type=float, default=SegmentSettings().work_scale,
                         help="fraction of the frame size GrabCut and the flow run at")
+    parser.add_argument("--refine-scale", type=float, default=SegmentSettings().refine_scale,
+                        help="fraction of the frame size each frame's edge is cut again at, close to it (0: not)")
 
 
 def run(args):
@@ -42,7 +44,7 @@ def run(args):
     excluded = None
     if args.exclude_mask is not None:
         excluded = {args.start: read_mask(args.exclude_mask, first.shape)}
-    settings = SegmentSettings(work_scale=args.work_scale)
+    settings = SegmentSettings(work_scale=args.work_scale, refine_scale=args.refine_scale)
     run_ = SegmentRun(source, MaskCache(args.out), {args.start: mask}, args.start, args.end, settings, excluded)
     while run_.step():
         pass

@@ -10,7 +10,7 @@ The cut is cleaned (specks, holes, pieces far from the moved mask) and flagged w
 looks lost. Key frames (the first frame, the artist's corrections) replace the cut outright.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -26,6 +26,8 @@ class SegmentSettings:
     """Tuning of the propagation; distances are in pixels of the full-size frame."""
 
     work_scale: float = 0.35        # GrabCut and flow run at this fraction of the frame size
+    refine_scale: float = 0.7       # each cut's edge is cut again at this scale (0: not; `refine_edges`)
+    refine_band: float = 8.0        # ... within this many px either side of it
     inner_radius: float = 8.0       # sure subject: the moved mask eroded by this much
     outer_radius: float = 32.0      # sure background: beyond the moved mask dilated by this much
     motion_gain: float = 3.0        # ... plus this times the subject's speed (px/frame): fast
@@ -53,6 +55,10 @@ class SegmentSettings:
     def __post_init__(self):
         if not 0.1 <= self.work_scale <= 1.0:
             raise InputError(f"work_scale must be within 0.1..1, got {self.work_scale}")
+        if not 0.0 <= self.refine_scale <= 1.0:
+            raise InputError(f"refine_scale must be within 0..1 (0: no refinement), got {self.refine_scale}")
+        if self.refine_band < 2:
+            raise InputError("refine_band must be at least 2 pixels")
         if self.keep not in ("overlapping", "largest"):
             raise InputError(f"keep must be 'overlapping' or 'largest', got {self.keep!r}")
         if self.inner_radius < 1 or self.outer_radius < 1:
@@ -153,6 +159,36 @@ def cut(image, prior, colour, settings, speed=0.0, odds=None):
     result = np.zeros((height, width), bool)
     result[y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     return result
+
+
+def refine_edges(image, mask, colour, settings):
+    """The full-size mask of the working-scale cut `mask` (bool) cut again at `refine_scale`
+    within `refine_band` px of its edge, or None when GrabCut cannot run there.
+
+    The propagation needs the coarse working scale: at 0.5 instead of 0.35 the whole cut lets
+    in background of the subject's colour (sand under a horse, grass by a dog) that GrabCut's
+    smoothness held back at the coarser grid, and propagation carries it on (DAVIS dog-agility
+    J 0.813 -> 0.765, horsejump-high 0.822 -> 0.786). The edge it finds is 3 full-frame px a
+    working pixel, though: thin legs and hooves drop out and gaps between legs close. A second
+    cut at the finer scale, allowed to move the edge only within the band (the subject's own
+    colour model, its sure interior the coarse cut eroded by half the band), gets the detail
+    back without the leaks (docs/segmentation.md, step 16). Only the output is refined; the
+    next frame is still propagated from the coarse cut."""
+    fine = replace(settings, work_scale=settings.refine_scale, outer_radius=settings.refine_band,
+                   inner_radius=settings.refine_band / 2, motion_gain=0.0)
+    shape = work_shape_of(image.shape, fine)
+    prior = _resized(mask, shape)
+    result = cut(cv2.resize(image, shape[::-1], interpolation=cv2.INTER_AREA), prior, colour, fine)
+    if result is None:
+        return None
+    result = trim_thin(result, settings.thin_width, settings.thin_reach)
+    anchor = cv2.dilate(prior.astype(np.uint8), _disc(fine.work(fine.anchor_radius))) > 0
+    return _resized(clean(result, anchor, fine), image.shape[:2])
+
+
+def _resized(mask, shape):
+    """A bool mask at (height, width) `shape`, its edge interpolated."""
+    return cv2.resize(mask.astype(np.uint8) * 255, shape[::-1], interpolation=cv2.INTER_LINEAR) > 127
 
 
 def relocate(image, prior, colour, speed, settings):
@@ -355,13 +391,14 @@ class Propagator:
             if shift != (0, 0):
                 moved = [_shifted(m, shift) for m in moved]
                 prior = moved[0] > 0.5
-        reason = ""
+        reason, refine = "", False
         if not prior.any():
             result, reason = prior, lost_reason(prior, prior, self.work_shape, self._key_area, self.settings)
             carried = self._mask  # hold the last position: the subject may come back
         else:
             odds = None if self._plate is None else (lambda box: self._odds(index, small, box=box))
             result = cut(small, prior, self._colour, self.settings, speed, odds)
+            refine = result is not None and self.settings.refine_scale > self.settings.work_scale
             if result is None:
                 result = prior
                 reason = "GrabCut could not cut this frame: the moved mask was kept"
@@ -371,10 +408,13 @@ class Propagator:
             reason = reason or lost_reason(result, prior, self.work_shape, self._key_area, self.settings)
             if reason.startswith("subject lost"):
                 result = prior  # the moved mask is a better guess than a collapsed cut
+                refine = False
             carried = result.astype(np.float32)
         self._grey = grey
         self._mask = carried
-        full = self._full(result)
+        full = refine_edges(image, result, self._colour, self.settings) if refine else None
+        if full is None:
+            full = self._full(result)
         translation = full
         if self._excluded is not None:
             self._excluded = moved[1]

@@ -12,12 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.segment import SegmentSettings
 from ..core.segment_cache import MaskCache
 from ..core.segment_run import SegmentRun
 from ..core.tracker_model import build_tracker_model
 from . import camera_bridge, rig_bridge, segment_overlay
-from .segment import cache_folder
+from .segment import cache_folder, segment_settings
 from .segment_bridge import clip_index, clip_source
 
 
@@ -70,7 +69,7 @@ class Capture:
         end = len(self._names) - 1 if settings.frame_end <= 0 else clip_index(self.clip, settings.frame_end)
         run = SegmentRun(clip_source(self.clip), self._cache,
                          {i: self._cache.read(k, (height, width), keys=True) for i, k in keys.items()},
-                         first, max(end, index), SegmentSettings(work_scale=settings.work_scale))
+                         first, max(end, index), segment_settings(settings))
         while run.step():
             pass
         run.finish()

@@ -51,14 +51,23 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
     frame_start: IntProperty(name="Start", default=1, description="First frame (the one the start mask is drawn on)")
     frame_end: IntProperty(name="End", default=0, description="Last frame; 0 runs to the end of the clip")
     work_scale: FloatProperty(name="Working Scale", default=SegmentSettings().work_scale, min=0.1, max=1.0,
-                              description="Fraction of the frame size GrabCut and the flow run at. "
-                                          "Thin legs on sharp footage (a horse): 0.5 keeps lower legs "
-                                          "and hooves, at half the speed; blurred footage does better at 0.35")
+                              description="Fraction of the frame size GrabCut and the flow run at. Finer "
+                                          "keeps more of thin legs on sharp footage but runs slower, and "
+                                          "on blurred footage lets in background of the animal's colour")
+    refine_scale: FloatProperty(name="Edge Scale", default=SegmentSettings().refine_scale, min=0.0, max=1.0,
+                                description="Each frame's edge is cut again at this fraction of the frame size, "
+                                            "close to the edge only (thin legs, hooves, gaps between legs); "
+                                            "0 leaves the Working Scale's edge, about twice as fast")
     show_overlay: BoolProperty(name="Show Mask", default=True, description="Draw the cached mask over the footage")
     overlay_opacity: FloatProperty(name="Opacity", default=0.4, min=0.0, max=1.0, subtype='FACTOR',
                                    description="How strongly the cached mask tints the footage")
     flagged: StringProperty(name="Flagged Frames", default="",
                             description="Frames of the last run where the subject looked lost")
+
+
+def segment_settings(settings):
+    """The core's SegmentSettings from the clip's segmentation properties."""
+    return SegmentSettings(work_scale=settings.work_scale, refine_scale=settings.refine_scale)
 
 
 def cache_folder(clip, settings):
@@ -143,7 +152,7 @@ def prepare_run(context, clip, correct=False):
         for name in cache.key_names():  # corrections later in the range stay the artist's
             if name in names and start < names[name] <= end:
                 keys[names[name]] = cache.read(name, shape, keys=True)
-    run = SegmentRun(source, cache, keys, start, end, SegmentSettings(work_scale=settings.work_scale),
+    run = SegmentRun(source, cache, keys, start, end, segment_settings(settings),
                      store_keys=True, earlier_keys=earlier, keep_on_error=True)
     return run, settings, cache
 

@@ -67,6 +67,7 @@ def draw_mask_options(layout, context):
     settings = clip.contour_mocap_segment
     layout.prop(settings, "cache_dir")
     layout.prop(settings, "work_scale")
+    layout.prop(settings, "refine_scale")
     layout.prop(settings, "stroke_width")
     row = layout.row(align=True)
     row.prop(settings, "show_overlay")

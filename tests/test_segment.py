@@ -279,6 +279,39 @@ def test_trimming_thin_parts_keeps_thin_legs_and_drops_a_one_pixel_strip():
         assert cols[0] >= xs.min() - settings.thin_reach - 1 and cols[-1] <= xs.max() + settings.thin_reach + 1
 
 
+def test_edge_refinement_moves_only_the_output_edge_near_it_and_towards_the_truth():
+    """The second, finer cut changes each frame's output only within `refine_band` outside the
+    coarse cut's edge, never the propagation (the same flags, the same coarse cut to refine on
+    the next frame), and on dog-agility's blurred legs it scores closer to the ground truth."""
+    source = FrameSource(frames_dir("dog-agility"))
+    keys = {0: truth("dog-agility", source.names[0])}
+    refined_settings = SegmentSettings()
+    coarse_settings = SegmentSettings(refine_scale=0.0)
+    assert refined_settings.refine_scale > refined_settings.work_scale
+
+    def run(settings):
+        frames = ((i, image) for i, _, image in source.frames(0, 12))
+        return [r for r in propagate(frames, keys, settings, plate=clip_plate(source, settings)) if not r.key]
+
+    refined, coarse = run(refined_settings), run(coarse_settings)
+    band = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * int(refined_settings.refine_band) + 5,) * 2)
+    gains = []
+    for fine, plain in zip(refined, coarse):
+        assert fine.flag == plain.flag
+        assert not (fine.mask & ~(cv2.dilate(plain.mask.astype(np.uint8), band) > 0)).any()
+        assert (fine.mask != plain.mask).any()
+        answer = truth("dog-agility", source.names[fine.index])
+        gains.append(jaccard(fine.mask, answer) - jaccard(plain.mask, answer))
+    assert np.mean(gains) > 0.005
+
+
+def test_bad_edge_refinement_settings_are_named():
+    with pytest.raises(InputError, match="refine_scale"):
+        SegmentSettings(refine_scale=1.5)
+    with pytest.raises(InputError, match="refine_band"):
+        SegmentSettings(refine_band=1.0)
+
+
 @pytest.fixture(scope="module")
 def demo_footage(tmp_path_factory):
     """30 frames of the demo footage (the default dog before a horizon) at full size, rendered here."""
