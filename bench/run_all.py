@@ -27,7 +27,8 @@ TUNED = ("davis:dog", "davis:dog-agility", "gltf:Husky.glb:Walk", "gltf:Fox.glb:
 # Clips no setting was chosen on (added in the seventh session): how the trackers generalize.
 HELD_OUT = ("gltf:Husky.glb:Gallop", "gltf:Horse.glb:Walk", "gltf:ShibaInu.glb:Walk", "gltf:Horse.glb:Gallop")
 STANDARD = TUNED + HELD_OUT
-# thin-legged subjects, also segmented at a finer working scale (docs/segmentation.md, step 16)
+# thin-legged subjects, also segmented at a finer working scale (docs/segmentation.md,
+# "Working scale and thin legs")
 FINE_SEGMENTATION, FINE_SCALE = ("gltf:Horse.glb:Walk", "gltf:Horse.glb:Gallop"), 0.5
 OTHER_MODELS = ("Husky.glb",)       # reference rigs also tried on real footage
 DOC = REPO / "docs" / "benchmarks.md"

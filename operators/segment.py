@@ -57,7 +57,8 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
     refine_scale: FloatProperty(name="Edge Scale", default=SegmentSettings().refine_scale, min=0.0, max=1.0,
                                 description="Each frame's edge is cut again at this fraction of the frame size, "
                                             "close to the edge only (thin legs, hooves, gaps between legs); "
-                                            "0 leaves the Working Scale's edge, about twice as fast")
+                                            "0 (or not above the Working Scale) leaves the Working Scale's "
+                                            "edge, about twice as fast")
     show_overlay: BoolProperty(name="Show Mask", default=True, description="Draw the cached mask over the footage")
     overlay_opacity: FloatProperty(name="Opacity", default=0.4, min=0.0, max=1.0, subtype='FACTOR',
                                    description="How strongly the cached mask tints the footage")
