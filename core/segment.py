@@ -181,14 +181,13 @@ def refine_edges(image, mask, colour, settings):
     result = cut(cv2.resize(image, shape[::-1], interpolation=cv2.INTER_AREA), prior, colour, fine)
     if result is None:
         return None
-    result = trim_thin(result, settings.thin_width, settings.thin_reach)
-    anchor = cv2.dilate(prior.astype(np.uint8), _disc(fine.work(fine.anchor_radius))) > 0
-    return _resized(clean(result, anchor, fine), image.shape[:2])
+    return _resized(tidied(result, prior, fine), image.shape[:2])
 
 
 def _resized(mask, shape):
-    """A bool mask at (height, width) `shape`, its edge interpolated."""
-    return cv2.resize(mask.astype(np.uint8) * 255, shape[::-1], interpolation=cv2.INTER_LINEAR) > 127
+    """A mask (bool, or float 0..1) as bool at (height, width) `shape`, its edge interpolated."""
+    levels = mask.astype(np.uint8) * 255 if mask.dtype == bool else np.rint(mask * 255).astype(np.uint8)
+    return cv2.resize(levels, shape[::-1], interpolation=cv2.INTER_LINEAR) > 127
 
 
 def relocate(image, prior, colour, speed, settings):
@@ -263,6 +262,14 @@ def clean(mask, anchor, settings):
     return mask
 
 
+def tidied(result, prior, settings):
+    """A cut trimmed of thin parts and cleaned, the pieces kept by where the moved mask `prior`
+    lay (within `anchor_radius` of it)."""
+    result = trim_thin(result, settings.thin_width, settings.thin_reach)
+    anchor = cv2.dilate(prior.astype(np.uint8), _disc(settings.work(settings.anchor_radius))) > 0
+    return clean(result, anchor, settings)
+
+
 def fill_holes(mask, max_fraction):
     """Background pieces enclosed by the subject and smaller than max_fraction of the frame."""
     count, labels, stats, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
@@ -319,10 +326,7 @@ class Propagator:
         return cv2.resize(image, self.work_shape[::-1], interpolation=interpolation)
 
     def _full(self, small):
-        levels = small.astype(np.uint8) if small.dtype == bool else np.rint(small * 255).astype(np.uint8)
-        if small.dtype == bool:
-            levels *= 255
-        return cv2.resize(levels, self.frame_shape[::-1], interpolation=cv2.INTER_LINEAR) > 127
+        return _resized(small, self.frame_shape)
 
     def _odds(self, index, small, key_mask=None, box=None):
         """The plate's log-odds for this frame (or its `box`), or None when there is no plate
@@ -402,9 +406,7 @@ class Propagator:
             if result is None:
                 result = prior
                 reason = "GrabCut could not cut this frame: the moved mask was kept"
-            anchor = cv2.dilate(prior.astype(np.uint8), _disc(self.settings.work(self.settings.anchor_radius))) > 0
-            result = trim_thin(result, self.settings.thin_width, self.settings.thin_reach)
-            result = clean(result, anchor, self.settings)
+            result = tidied(result, prior, self.settings)
             reason = reason or lost_reason(result, prior, self.work_shape, self._key_area, self.settings)
             if reason.startswith("subject lost"):
                 result = prior  # the moved mask is a better guess than a collapsed cut
