@@ -11,11 +11,13 @@ looks lost. Key frames (the first frame, the artist's corrections) replace the c
 """
 
 from dataclasses import dataclass, replace
+from functools import partial
 
 import cv2
 import numpy as np
 
 from .errors import InputError
+from .in_order import InOrder
 from .segment_colour import RNG_SEED, ColourModel, fit_gmm
 from .segment_flow import MaskWarper
 from .segment_plate import log_odds, standing_out
@@ -377,7 +379,9 @@ class Propagator:
         return FrameMask(index, mask, translation, key=True)
 
     def step(self, index, image):
-        """Segment the next frame from the previous one."""
+        """Segment the next frame from the previous one. The working-scale cut, which the next
+        frame starts from, is made now; returns the function (no arguments) that finishes the
+        frame's FrameMask from it (see `_finished`)."""
         if self._mask is None:
             raise InputError("segmentation needs a key frame (a first mask) before propagating")
         self._check_frame(index, image)
@@ -414,13 +418,18 @@ class Propagator:
             carried = result.astype(np.float32)
         self._grey = grey
         self._mask = carried
+        if self._excluded is not None:
+            self._excluded = moved[1]
+        return partial(self._finished, index, image, result, refine, self._excluded, reason)
+
+    def _finished(self, index, image, result, refine, excluded, reason):
+        """The frame's FrameMask from its working-scale cut `result`: the edge cut again at the
+        finer scale when `refine`. Reads only the key frames' colour model, which `key` alone
+        changes, so it may run on another thread until the next key frame."""
         full = refine_edges(image, result, self._colour, self.settings) if refine else None
         if full is None:
             full = self._full(result)
-        translation = full
-        if self._excluded is not None:
-            self._excluded = moved[1]
-            translation = full & ~self._full(self._excluded)
+        translation = full if excluded is None else full & ~self._full(excluded)
         return FrameMask(index, full, translation, flag=reason)
 
 
@@ -443,25 +452,49 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
     `plate`: the clip's BackgroundPlate at the working scale (its frame indices as in `frames`).
     Stopping early is the caller's: stop iterating, everything yielded is final.
     """
-    excluded = excluded or {}
+    results = _propagated(frames, keys, settings, excluded or {}, until_next_key, earlier_keys, plate)
+    try:
+        for count, result in enumerate(results):
+            yield result
+            if progress is not None:
+                progress(count + 1, total)
+    finally:
+        results.close()
+
+
+def finish_in_parallel(settings):
+    """Whether frames are finished on a second thread: only when there is a finer edge cut to
+    make and OpenCV may use more than one thread (`cv2.setNumThreads(1)` keeps the whole
+    segmentation on one)."""
+    return settings.refine_scale > settings.work_scale and cv2.getNumThreads() > 1
+
+
+def _propagated(frames, keys, settings, excluded, until_next_key, earlier_keys, plate):
+    """propagate's FrameMasks: each frame's working-scale cut in turn here, its finishing on a
+    second thread (core/in_order) while the next frame is cut."""
     propagator = None
-    for count, (index, image) in enumerate(frames):
-        if propagator is None:
-            if index not in keys:
-                raise InputError(f"the first frame to segment ({index}) has no mask to start from")
-            if image is None or np.asarray(image).ndim != 3:
-                raise InputError(f"frame {index} is not a colour image")
-            propagator = Propagator(image.shape, settings, plate)
-            for earlier_index, earlier_image, earlier_mask in earlier_keys:
-                propagator.learn_colours(earlier_index, earlier_image, earlier_mask)
-        elif until_next_key and index in keys:
-            return
-        if index in keys:
-            result = propagator.key(index, image, keys[index], excluded.get(index))
-        else:
-            result = propagator.step(index, image)
-        yield result
-        if progress is not None:
-            progress(count + 1, total)
+    with InOrder(finish_in_parallel(settings)) as finishing:
+        try:
+            for index, image in frames:
+                if propagator is None:
+                    if index not in keys:
+                        raise InputError(f"the first frame to segment ({index}) has no mask to start from")
+                    if image is None or np.asarray(image).ndim != 3:
+                        raise InputError(f"frame {index} is not a colour image")
+                    propagator = Propagator(image.shape, settings, plate)
+                    for earlier_index, earlier_image, earlier_mask in earlier_keys:
+                        propagator.learn_colours(earlier_index, earlier_image, earlier_mask)
+                elif until_next_key and index in keys:
+                    break
+                if index in keys:
+                    yield from finishing.drain()  # a key changes the colours the frames before it are finished with
+                    finishing.add_result(propagator.key(index, image, keys[index], excluded.get(index)))
+                else:
+                    finishing.add(propagator.step(index, image))
+                yield from finishing.ready()
+        except Exception:
+            yield from finishing.drain()  # the frames cut before an error are whole
+            raise
+        yield from finishing.drain()
     if propagator is None:
         raise InputError("there are no frames to segment")

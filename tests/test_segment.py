@@ -3,11 +3,13 @@
 import json
 import shutil
 import subprocess
+import threading
 
 import cv2
 import numpy as np
 import pytest
 
+from contour_mocap.core import segment
 from contour_mocap.core.errors import InputError
 from contour_mocap.core.frames import FrameSource
 from contour_mocap.core.segment import SegmentSettings, check_key_mask, propagate, trim_thin
@@ -360,3 +362,65 @@ def test_the_cut_does_not_creep_up_the_frame_edge_as_the_dog_leaves():
     assert len(scores) == 3
     assert max(far) <= 2500, far
     assert np.mean(scores) >= 0.74, scores
+
+
+@pytest.fixture
+def opencv_threads():
+    """Sets OpenCV's thread count for a test (which decides whether frames are finished on a
+    second thread) and puts it back after."""
+    before = cv2.getNumThreads()
+    yield cv2.setNumThreads
+    cv2.setNumThreads(before)
+
+
+def test_frames_finished_on_a_second_thread_are_the_same_to_the_pixel(opencv_threads, monkeypatch):
+    """With more than one OpenCV thread each frame's finer edge cut runs on a worker thread
+    while the next frame is propagated; masks, translation masks and flags are those of the
+    one-thread run, key frames (a correction on frame 6, which changes the colour model) and
+    an excluded region included."""
+    source = FrameSource(frames_dir("dog"))
+    first = truth("dog", source.names[0])
+    keys = {0: first, 6: truth("dog", source.names[6])}
+    tail = first.copy()
+    tail[:, np.nonzero(first)[1].min() + 60:] = False
+    settings = SegmentSettings()
+    plate = clip_plate(source, settings)
+    refined_on = set()
+    refine = segment.refine_edges
+
+    def refine_recording_its_thread(*args):
+        refined_on.add(threading.current_thread().name)
+        return refine(*args)
+
+    monkeypatch.setattr(segment, "refine_edges", refine_recording_its_thread)
+
+    def run(threads):
+        opencv_threads(threads)
+        assert segment.finish_in_parallel(settings) == (threads > 1)
+        frames = ((i, image) for i, _, image in source.frames(0, 11))
+        return list(propagate(frames, keys, settings, excluded={0: tail}, plate=plate))
+
+    alone = run(1)
+    assert refined_on == {threading.main_thread().name}
+    refined_on.clear()
+    beside = run(2)
+    assert refined_on and threading.main_thread().name not in refined_on
+    assert [r.index for r in beside] == list(range(12))
+    assert [r.key for r in beside] == [r.key for r in alone] == [i in keys for i in range(12)]
+    for one, two in zip(alone, beside):
+        assert np.array_equal(one.mask, two.mask) and np.array_equal(one.translation, two.translation)
+        assert one.flag == two.flag
+
+
+def test_an_error_on_a_frame_comes_after_every_frame_before_it(opencv_threads):
+    """A bad frame stops the run only once the frames before it, still being finished on the
+    worker thread, have been handed out: the operator keeps those when a run fails."""
+    opencv_threads(2)
+    source = FrameSource(frames_dir("dog"))
+    frames = [(i, source.read(i)) for i in range(5)] + [(5, cv2.resize(source.read(5), (427, 240)))]
+    results = propagate(iter(frames), {0: truth("dog", "00000")})
+    seen = []
+    with pytest.raises(InputError, match="frame 5 is 427x240"):
+        for result in results:
+            seen.append(result.index)
+    assert seen == [0, 1, 2, 3, 4]
