@@ -48,6 +48,7 @@ class SegmentSettings:
     relocate: bool = True           # shift the moved mask onto the key frames' colours if clearly better
     relocate_reach: float = 16.0    # px searched around the moved mask, plus twice the speed
     relocate_margin: float = 0.02   # agreement gain (per mask pixel, -1..1 scale) needed to move
+    correction_inset: float = 6.0   # key frames after the first teach subject colours from deeper than this
     seed: int = RNG_SEED            # of the colour models' sampling and k-means: same seed, same masks
     plate: bool = True              # the clip's background plate adds evidence (camera still or panning)
     plate_threshold: float = 10.0   # Lab distance beyond the plate's colours above which a pixel leans to the subject
@@ -61,6 +62,8 @@ class SegmentSettings:
             raise InputError(f"refine_scale must be within 0..1 (0: no refinement), got {self.refine_scale}")
         if self.refine_band < 2:
             raise InputError("refine_band must be at least 2 pixels")
+        if self.correction_inset < 0:
+            raise InputError(f"correction_inset must not be negative, got {self.correction_inset}")
         if self.keep not in ("overlapping", "largest"):
             raise InputError(f"keep must be 'overlapping' or 'largest', got {self.keep!r}")
         if self.inner_radius < 1 or self.outer_radius < 1:
@@ -356,6 +359,15 @@ class Propagator:
         mask = check_key_mask(mask, self.frame_shape, "the mask of an earlier key frame")
         self._earlier.append((index, self._small(image), self._small(mask.astype(np.float32)) > 0.5))
 
+    def _learn(self, small, mask, odds):
+        """The first key frame teaches all its subject colours; a later one (a correction) only
+        those deeper than `correction_inset` inside its mask. The first has to teach the thin,
+        blurred parts' colours too; a correction's edge is its least certain part (set by
+        strokes and a re-cut, or blurred), and its mixed edge colours made later frames leak
+        (docs/segmentation.md, step 17)."""
+        inset = 0 if self._colour.empty else int(round(self.settings.correction_inset * self.settings.work_scale))
+        self._colour.learn(small, mask, odds, inset)
+
     def key(self, index, image, mask, excluded=None):
         """An artist-checked frame: its mask is taken as is and teaches the colour model."""
         self._check_frame(index, image)
@@ -364,9 +376,9 @@ class Propagator:
         small_mask = self._small(mask.astype(np.float32))
         odds = self._odds(index, small, small_mask > 0.5)  # the first key decides the plate's trust
         for earlier_index, earlier_small, earlier_mask in self._earlier:
-            self._colour.learn(earlier_small, earlier_mask, self._odds(earlier_index, earlier_small))
+            self._learn(earlier_small, earlier_mask, self._odds(earlier_index, earlier_small))
         self._earlier = []
-        self._colour.learn(small, small_mask > 0.5, odds)
+        self._learn(small, small_mask > 0.5, odds)
         self._grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
         self._mask = small_mask
         self._key_area = float((small_mask > 0.5).sum())

@@ -57,6 +57,15 @@ def fit_gmm(pixels, seed=None):
     return np.concatenate([weights, means.ravel(), covariances.ravel()])[None, :]
 
 
+def _interior(mask, inset):
+    """`mask` eroded by `inset` px, or `mask` itself when the erosion would leave nothing."""
+    if inset < 1:
+        return mask
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * inset + 1, 2 * inset + 1))
+    inside = cv2.erode(mask.astype(np.uint8), disc) > 0
+    return inside if inside.any() else mask
+
+
 def _smoothed(counts):
     """Histogram counts blurred across neighbouring bins along each of the three colour axes."""
     size = 2 * int(np.ceil(2.5 * _SMOOTHING)) + 1
@@ -93,11 +102,19 @@ class ColourModel:
         self._samples = []  # per key frame: subject pixels sampled, and their extra odds
         self.subject_gmm = None
 
-    def learn(self, image, mask, odds=None):
+    @property
+    def empty(self):
+        """True until a key frame has been learned."""
+        return not self._samples
+
+    def learn(self, image, mask, odds=None, inset=0):
         """Add one artist-checked frame (BGR uint8, bool mask of the same size); `odds` is
-        the extra per-pixel evidence its features carry (see `features`)."""
+        the extra per-pixel evidence its features carry (see `features`). With `inset` (px)
+        the subject's colours come only from deeper than that inside the mask (all of it if
+        nothing is that deep); the background's from everything outside it."""
+        inside = _interior(mask, inset)
         bins = _bin_index(image)
-        self._subject += np.bincount(bins[mask], minlength=_BINS ** 3)
+        self._subject += np.bincount(bins[inside], minlength=_BINS ** 3)
         self._background += np.bincount(bins[~mask], minlength=_BINS ** 3)
         if self._prior is None:
             self._prior = _PRIOR_FRACTION * mask.size / _BINS ** 3
@@ -105,8 +122,8 @@ class ColourModel:
         background = _smoothed(self._background) + self._prior
         ratio = np.log(subject / subject.sum()) - np.log(background / background.sum())
         self.log_ratio_table = ratio.astype(np.float32)
-        pixels = image[mask]
-        extra = np.zeros(len(pixels), np.float32) if odds is None else odds[mask]
+        pixels = image[inside]
+        extra = np.zeros(len(pixels), np.float32) if odds is None else odds[inside]
         rng = np.random.default_rng(self._seed + len(self._samples))
         if len(pixels) > _SAMPLES:
             chosen = rng.choice(len(pixels), _SAMPLES, replace=False)

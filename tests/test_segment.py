@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from contour_mocap.bench.segmentation import DavisClip, run_with_strokes
 from contour_mocap.core import segment
 from contour_mocap.core.errors import InputError
 from contour_mocap.core.frames import FrameSource
@@ -312,6 +313,8 @@ def test_bad_edge_refinement_settings_are_named():
         SegmentSettings(refine_scale=1.5)
     with pytest.raises(InputError, match="refine_band"):
         SegmentSettings(refine_band=1.0)
+    with pytest.raises(InputError, match="correction_inset"):
+        SegmentSettings(correction_inset=-1.0)
 
 
 @pytest.fixture(scope="module")
@@ -424,3 +427,18 @@ def test_an_error_on_a_frame_comes_after_every_frame_before_it(opencv_threads):
         for result in results:
             seen.append(result.index)
     assert seen == [0, 1, 2, 3, 4]
+
+
+def test_a_stroke_correction_teaches_only_its_interior_colours():
+    """horsejump-high, corrected on frame 20 with keep/remove dabs placed from the ground truth
+    (as bench.segmentation does): the corrected mask's edge mixes the horse with the sand, and
+    learned whole it let the sand in over frames 25-36 (J 0.66-0.84). Learned from deeper than
+    `correction_inset` the frames after it stay at 0.79-0.87 (mean 0.78 -> 0.84 over 21-39);
+    the frames before the correction do not change."""
+    clip = DavisClip("horsejump-high")
+    whole = run_with_strokes(clip, 20, SegmentSettings(correction_inset=0.0))
+    inner = run_with_strokes(clip, 20, SegmentSettings())
+    assert SegmentSettings().correction_inset > 0
+    assert [inner[i] for i in range(1, 20)] == [whole[i] for i in range(1, 20)]
+    after = range(21, 40)
+    assert np.mean([inner[i] for i in after]) >= np.mean([whole[i] for i in after]) + 0.03
