@@ -44,6 +44,9 @@ def add_arguments(parser):
                         help="Track Forward without the Nearer / Farther option (silhouette tracker)")
     parser.add_argument("--seg-scale", type=float, default=None,
                         help="Segment Subject's Working Scale (default: the operator's own)")
+    parser.add_argument("--seg-seed", type=int, default=None,
+                        help="Segment Subject's Seed (default: the operator's own); runs with other seeds show "
+                             "how far a row's scores move by chance")
 
 
 def default_reference(dataset):
@@ -163,11 +166,12 @@ def run(args):
     pipeline = load_pipeline()
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
                "data_root": str(args.data_root), "solver": args.solver,
-               "motion": {"turns": args.turns, "depth": args.depth}, "seg_scale": args.seg_scale}
+               "motion": {"turns": args.turns, "depth": args.depth}, "seg_scale": args.seg_scale,
+               "seg_seed": args.seg_seed}
     result = pipeline.run(dataset.root, reference, options)
     finished = time.perf_counter()
     report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "motion": options["motion"],
-              "seg_scale": args.seg_scale,
+              "seg_scale": args.seg_scale, "seg_seed": args.seg_seed,
               "frames": len(result["frames"]),
               **score(dataset, result, reference),
               "total_seconds": finished - built, "dataset_seconds": built - started,

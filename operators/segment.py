@@ -58,7 +58,10 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
                                 description="Each frame's edge is cut again at this fraction of the frame size, "
                                             "close to the edge only (thin legs, hooves, gaps between legs); "
                                             "0 (or not above the Working Scale) leaves the Working Scale's "
-                                            "edge, about twice as fast")
+                                            "edge, about twice as fast on one core")
+    seed: IntProperty(name="Seed", default=SegmentSettings().seed, min=0,
+                      description="Of the colour models' random sampling: the same seed gives the same masks; "
+                                  "another shows how much the masks depend on chance")
     show_overlay: BoolProperty(name="Show Mask", default=True, description="Draw the cached mask over the footage")
     overlay_opacity: FloatProperty(name="Opacity", default=0.4, min=0.0, max=1.0, subtype='FACTOR',
                                    description="How strongly the cached mask tints the footage")
@@ -68,7 +71,7 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
 
 def segment_settings(settings):
     """The core's SegmentSettings from the clip's segmentation properties."""
-    return SegmentSettings(work_scale=settings.work_scale, refine_scale=settings.refine_scale)
+    return SegmentSettings(work_scale=settings.work_scale, refine_scale=settings.refine_scale, seed=settings.seed)
 
 
 def cache_folder(clip, settings):

@@ -10,7 +10,8 @@ import pytest
 from contour_mocap.bench.datasets import badja, davis, demo, gltf
 from contour_mocap.bench.datasets.contract import Dataset
 from contour_mocap.bench.datasets.joint_targets import joint_targets, scored_joints
-from contour_mocap.bench import run_all
+from contour_mocap.bench import run_all, seeds
+from contour_mocap.core.segment import SegmentSettings
 from contour_mocap.bench.run import add_arguments, score
 from contour_mocap.core import metrics
 
@@ -180,6 +181,22 @@ def test_run_all_segments_the_horses_also_at_the_finer_scale():
     args = parser.parse_args(["--dataset", "gltf:Horse.glb:Walk", "--out", "x.json",
                               *horse["silhouette, segmentation at 0.5"]])
     assert args.seg_scale == 0.5 and parser.parse_args(["--dataset", "demo", "--out", "x.json"]).seg_scale is None
+
+
+def test_seeds_table_gives_each_score_s_mean_and_range_and_counts_failures():
+    """bench.seeds runs bench.run once per Segment Subject seed, the default first, through
+    bench.run's --seg-seed; its table gives mean (min-max) per score and leaves failed runs out."""
+    assert seeds.seeds(3) == [SegmentSettings().seed, 1, 2]
+    args = argparse.ArgumentParser()
+    add_arguments(args)
+    assert args.parse_args(["--dataset", "demo", "--out", "x.json", "--seg-seed", "2"]).seg_seed == 2
+    run = {"segmentation": {"iou_mean": 0.9}, "tracking": {"silhouette_iou_mean": 0.8, "pck_0.1": 0.75,
+                                                            "pck_0.2": 0.9, "fps": 10.0}}
+    other = {"segmentation": {"iou_mean": 0.8}, "tracking": {"silhouette_iou_mean": 0.6, "pck_0.1": 0.25,
+                                                              "pck_0.2": 0.5, "fps": 20.0}}
+    lines = seeds.table({"demo": [run, other, {"dataset": "demo", "error": "bench: error: boom"}]})
+    assert lines[2] == ("| demo | 2 (1 failed: bench: error: boom) | 0.850 (0.800-0.900) | 0.700 (0.600-0.800) "
+                        "| 0.500 (0.250-0.750) | 0.700 (0.500-0.900) | 15.000 (10.000-20.000) |")
 
 
 def test_segmentation_is_scored_apart_from_its_key_frames(tmp_path):

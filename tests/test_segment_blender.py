@@ -4,6 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
+from contour_mocap.core.segment import SegmentSettings
+
 from conftest import data_path
 
 
@@ -63,6 +65,29 @@ def test_segment_from_a_mask_datablock(blender, clip, tmp_path):
     fifth = cv2.imread(str(folder / "00004.png"), cv2.IMREAD_GRAYSCALE) > 127
     assert _jaccard(fifth, _truth("00004")) > 0.3
     assert (folder / "keys" / "00000.png").is_file()
+
+
+def test_the_seed_reaches_the_cut_and_the_same_seed_gives_the_same_masks(blender, clip, tmp_path):
+    """Segment Subject's Seed is the colour models' sampling seed: another seed moves some edge
+    pixels (what bench.seeds measures the benchmark's spread with); the same seed, run again,
+    writes the same masks byte for byte."""
+    bpy = blender
+    settings = clip.contour_mocap_segment
+    settings.init_source = 'MASK'
+    settings.mask = _mask_from_truth(bpy, *clip.size)
+    settings.frame_start = clip.frame_start
+    settings.frame_end = clip.frame_start + 5
+
+    def masks(seed):
+        settings.seed = seed
+        assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
+        folder = tmp_path / settings.cache_dir[2:]
+        return [(folder / f"{i:05d}.png").read_bytes() for i in range(6)]
+
+    default = masks(SegmentSettings().seed)
+    other = masks(1)
+    assert masks(SegmentSettings().seed) == default
+    assert other[0] == default[0] and other[1:] != default[1:]   # the key frame is the artist's
 
 
 def test_segment_from_a_box(blender, clip, tmp_path):
