@@ -462,7 +462,9 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
     before it). With `until_next_key` the run stops before the next key frame after the
     first (re-propagating a correction leaves the frames from the next correction on alone).
     `plate`: the clip's BackgroundPlate at the working scale (its frame indices as in `frames`).
-    Stopping early is the caller's: stop iterating, everything yielded is final.
+    Stopping early is the caller's: stop iterating, everything yielded is final. With more than
+    one OpenCV thread (`finish_in_parallel`) each frame is finished on a worker thread while the
+    next is cut; the results are the same.
     """
     results = _propagated(frames, keys, settings, excluded or {}, until_next_key, earlier_keys, plate)
     try:
