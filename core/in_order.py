@@ -1,4 +1,4 @@
-"""Jobs run on one worker thread beside the caller, their results handed back in order.
+"""Jobs run on worker threads beside the caller, their results handed back in order.
 
 Segmentation's propagation is a chain (each frame starts from the last), but each frame's
 finishing step (the edge cut at the finer scale) needs nothing from later frames. OpenCV
@@ -14,13 +14,13 @@ class InOrder:
     """Queue of jobs (functions of no argument) whose results come out in the order given.
 
     With `parallel` False every job runs when it is added, on the caller's thread. Otherwise
-    they run on one worker thread, and at most `depth` results wait to be taken (so memory is
-    bounded by what `depth` jobs hold). Use as a context manager: leaving it waits for the job
+    they run on `workers` threads, and at most `depth` results wait to be taken (so memory is
+    bounded by what `depth` jobs hold). Use as a context manager: leaving it waits for the jobs
     running (a job cannot be interrupted half way) and drops the ones not started.
     """
 
-    def __init__(self, parallel, depth=2):
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="contour_mocap") if parallel else None
+    def __init__(self, parallel, workers=1, depth=2):
+        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="contour_mocap") if parallel else None
         self._depth = depth
         self._waiting = deque()
 

@@ -463,8 +463,8 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
     first (re-propagating a correction leaves the frames from the next correction on alone).
     `plate`: the clip's BackgroundPlate at the working scale (its frame indices as in `frames`).
     Stopping early is the caller's: stop iterating, everything yielded is final. With more than
-    one OpenCV thread (`finish_in_parallel`) each frame is finished on a worker thread while the
-    next is cut; the results are the same.
+    one OpenCV thread (`finish_in_parallel`) each frame is finished on worker threads while the
+    next are cut; the results are the same.
     """
     results = _propagated(frames, keys, settings, excluded or {}, until_next_key, earlier_keys, plate)
     try:
@@ -476,18 +476,23 @@ def propagate(frames, keys, settings=SegmentSettings(), excluded=None, until_nex
         results.close()
 
 
+# Finishing a frame (the finer cut) costs about one and a half times its propagation (dog: 34
+# against 24 ms), so with one worker the propagation waits for it; two keep both busy.
+FINISHING_WORKERS = 2
+
+
 def finish_in_parallel(settings):
-    """Whether frames are finished on a second thread: only when there is a finer edge cut to
+    """Whether frames are finished on worker threads: only when there is a finer edge cut to
     make and OpenCV may use more than one thread (`cv2.setNumThreads(1)` keeps the whole
     segmentation on one)."""
     return settings.refine_scale > settings.work_scale and cv2.getNumThreads() > 1
 
 
 def _propagated(frames, keys, settings, excluded, until_next_key, earlier_keys, plate):
-    """propagate's FrameMasks: each frame's working-scale cut in turn here, its finishing on a
-    second thread (core/in_order) while the next frame is cut."""
+    """propagate's FrameMasks: each frame's working-scale cut in turn here, its finishing on
+    worker threads (core/in_order) while the next frames are cut."""
     propagator = None
-    with InOrder(finish_in_parallel(settings)) as finishing:
+    with InOrder(finish_in_parallel(settings), workers=FINISHING_WORKERS) as finishing:
         try:
             for index, image in frames:
                 if propagator is None:

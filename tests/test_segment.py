@@ -370,7 +370,7 @@ def test_the_cut_does_not_creep_up_the_frame_edge_as_the_dog_leaves():
 @pytest.fixture
 def opencv_threads():
     """Sets OpenCV's thread count for a test (which decides whether frames are finished on a
-    second thread) and puts it back after."""
+    worker threads) and puts it back after."""
     before = cv2.getNumThreads()
     yield cv2.setNumThreads
     cv2.setNumThreads(before)
