@@ -369,16 +369,16 @@ def test_the_cut_does_not_creep_up_the_frame_edge_as_the_dog_leaves():
 
 @pytest.fixture
 def opencv_threads():
-    """Sets OpenCV's thread count for a test (which decides whether frames are finished on a
+    """Sets OpenCV's thread count for a test (which decides whether frames are finished on
     worker threads) and puts it back after."""
     before = cv2.getNumThreads()
     yield cv2.setNumThreads
     cv2.setNumThreads(before)
 
 
-def test_frames_finished_on_a_second_thread_are_the_same_to_the_pixel(opencv_threads, monkeypatch):
-    """With more than one OpenCV thread each frame's finer edge cut runs on a worker thread
-    while the next frame is propagated; masks, translation masks and flags are those of the
+def test_frames_finished_on_worker_threads_are_the_same_to_the_pixel(opencv_threads, monkeypatch):
+    """With more than one OpenCV thread each frame's finer edge cut runs on worker threads
+    while the next frames are propagated; masks, translation masks and flags are those of the
     one-thread run, key frames (a correction on frame 6, which changes the colour model) and
     an excluded region included."""
     source = FrameSource(frames_dir("dog"))
@@ -416,8 +416,8 @@ def test_frames_finished_on_a_second_thread_are_the_same_to_the_pixel(opencv_thr
 
 
 def test_an_error_on_a_frame_comes_after_every_frame_before_it(opencv_threads):
-    """A bad frame stops the run only once the frames before it, still being finished on the
-    worker thread, have been handed out: the operator keeps those when a run fails."""
+    """A bad frame stops the run only once the frames before it, still being finished on
+    worker threads, have been handed out: the operator keeps those when a run fails."""
     opencv_threads(2)
     source = FrameSource(frames_dir("dog"))
     frames = [(i, source.read(i)) for i in range(5)] + [(5, cv2.resize(source.read(5), (427, 240)))]
