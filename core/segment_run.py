@@ -106,7 +106,10 @@ class SegmentRun:
             raise
 
     def finish(self):
-        """Commit the finished frames; returns the run's summary."""
+        """Commit the finished frames (after an early stop too: frames still being finished on
+        worker threads are dropped); returns the run's summary."""
+        if self._results is not None:
+            self._results.close()
         self.cache.commit()
         seconds = time.perf_counter() - self._started
         return {"frames": self.done, "seconds": round(seconds, 3),

@@ -442,3 +442,17 @@ def test_a_stroke_correction_teaches_only_its_interior_colours():
     assert [inner[i] for i in range(1, 20)] == [whole[i] for i in range(1, 20)]
     after = range(21, 40)
     assert np.mean([inner[i] for i in after]) >= np.mean([whole[i] for i in after]) + 0.03
+
+
+def test_a_run_stopped_early_keeps_its_frames_and_no_worker_threads(tmp_path, opencv_threads):
+    """Esc in the operator: `finish()` after some steps commits exactly the frames handed out
+    and stops the threads still finishing later frames."""
+    opencv_threads(2)
+    source = FrameSource(frames_dir("dog"))
+    run = SegmentRun(source, MaskCache(tmp_path), {0: truth("dog", "00000")}, 0, 30)
+    while run.done < 8:
+        assert run.step()
+    assert any(t.name.startswith("contour_mocap") for t in threading.enumerate())
+    assert run.finish()["frames"] == 8
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == [f"{i:05d}.png" for i in range(8)]
+    assert not any(t.name.startswith("contour_mocap") for t in threading.enumerate())
