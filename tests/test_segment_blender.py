@@ -49,13 +49,19 @@ def _mask_from_truth(bpy, width, height):
     return mask
 
 
-def test_segment_from_a_mask_datablock(blender, clip, tmp_path):
-    bpy = blender
+def _six_frames_from_the_truth(bpy, clip):
+    """The clip's segmentation settings: its first six frames from a Mask of frame 0's truth."""
     settings = clip.contour_mocap_segment
     settings.init_source = 'MASK'
     settings.mask = _mask_from_truth(bpy, *clip.size)
     settings.frame_start = clip.frame_start
     settings.frame_end = clip.frame_start + 5
+    return settings
+
+
+def test_segment_from_a_mask_datablock(blender, clip, tmp_path):
+    bpy = blender
+    settings = _six_frames_from_the_truth(bpy, clip)
     assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
     assert settings.cache_dir.startswith("//")
     folder = tmp_path / settings.cache_dir[2:]
@@ -72,11 +78,7 @@ def test_the_seed_reaches_the_cut_and_the_same_seed_gives_the_same_masks(blender
     pixels (what bench.seeds measures the benchmark's spread with); the same seed, run again,
     writes the same masks byte for byte."""
     bpy = blender
-    settings = clip.contour_mocap_segment
-    settings.init_source = 'MASK'
-    settings.mask = _mask_from_truth(bpy, *clip.size)
-    settings.frame_start = clip.frame_start
-    settings.frame_end = clip.frame_start + 5
+    settings = _six_frames_from_the_truth(bpy, clip)
 
     def masks(seed):
         settings.seed = seed
