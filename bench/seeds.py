@@ -10,7 +10,6 @@ tracker, `--no-depth`, ...), and prints the mean and range of each score per dat
 """
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -60,14 +59,14 @@ def main(argv=None):
     args = parser.parse_args(own)
     if args.seeds < 1:
         parser.error("--seeds must be at least 1")
-    label = " ".join(passed)
+    label, chosen = " ".join(passed), seeds(args.seeds)
     runs = {}
     for dataset in args.dataset:
         runs[dataset] = []
-        for seed in seeds(args.seeds):
+        for seed in chosen:
             out = out_file(args.out_dir, dataset, f"{label} seed {seed}".strip())
             runs[dataset].append(run_one(dataset, out, None, label, passed + ["--seg-seed", str(seed)]))
-    print(f"segmentation seeds {', '.join(map(str, seeds(args.seeds)))}; bench.run arguments: {label or '(none)'}")
+    print(f"segmentation seeds {', '.join(map(str, chosen))}; bench.run arguments: {label or '(none)'}")
     print("\n".join(table(runs)))
     return 0 if all("error" not in r for results in runs.values() for r in results) else 1
 
