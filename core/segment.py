@@ -52,7 +52,7 @@ class SegmentSettings:
     seed: int = RNG_SEED            # of the colour models' sampling and k-means: same seed, same masks
     plate: bool = True              # the clip's background plate adds evidence (camera still or panning)
     plate_threshold: float = 10.0   # Lab distance beyond the plate's colours above which a pixel leans to the subject
-    plate_gain: float = 0.75        # log-odds the plate adds at most (the colour ratio spans about -5..5)
+    plate_gain: float = 1.0         # log-odds the plate adds at most (the colour ratio spans about -5..5)
     plate_share: float = 0.75       # used only when this share of the first key mask stands out from it
 
     def __post_init__(self):
@@ -114,9 +114,9 @@ def cut(image, prior, colour, settings, speed=0.0, odds=None):
     """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool,
     or None when GrabCut cannot run on the frame's colours.
 
-    `speed` (full-frame px per frame) widens the band where the cut may move the edge; `odds`,
-    called with the crop (y0, y1, x0, x1), gives extra subject evidence for the feature image
-    (the background plate's) or None."""
+    `speed` (full-frame px per frame) widens the band where the cut may move the edge; `odds`
+    (per pixel of `image`, or None) is extra subject evidence for the feature image (the
+    background plate's)."""
     height, width = prior.shape
     radius = settings.work(min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius))
     rows = np.flatnonzero(prior.any(axis=1))
@@ -155,7 +155,7 @@ def cut(image, prior, colour, settings, speed=0.0, odds=None):
         sure = (labels == cv2.GC_BGD) | (labels == cv2.GC_PR_BGD)
     if sure.sum() < 8:  # the band fills the frame: no background to learn from
         return None
-    features = colour.features(crop, None if odds is None else odds((y0, y1, x0, x1)))
+    features = colour.features(crop, None if odds is None else odds[y0:y1, x0:x1])
     background_gmm = fit_gmm(features[sure], seed=settings.seed)
     try:
         cv2.grabCut(features, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
@@ -195,11 +195,13 @@ def _resized(mask, shape):
     return cv2.resize(levels, shape[::-1], interpolation=cv2.INTER_LINEAR) > 127
 
 
-def relocate(image, prior, colour, speed, settings):
+def relocate(image, prior, colour, speed, settings, odds=None):
     """The shift (dx, dy) that puts the moved mask best over subject-coloured pixels.
 
     Optical flow loses fast, blurred limbs and lets the mask slide onto the background; the key
-    frames' colours say where the subject is. The mask moves only if that agrees clearly better.
+    frames' colours say where the subject is, and `odds` (the background plate's log-odds per
+    pixel, or None) where the background is not: the same evidence the cut reads. The mask
+    moves only if that agrees clearly better.
     """
     reach = settings.work(min(settings.relocate_reach + 2 * speed, settings.max_outer_radius))
     height, width = prior.shape
@@ -207,7 +209,8 @@ def relocate(image, prior, colour, speed, settings):
     cols = np.flatnonzero(prior.any(axis=0))
     y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
     template = prior[y0:y1, x0:x1].astype(np.float32)
-    evidence = np.tanh(cv2.GaussianBlur(colour.log_ratio(image), (0, 0), 1.5) / 2.0)
+    ratio = colour.log_ratio(image) if odds is None else colour.log_ratio(image) + odds
+    evidence = np.tanh(cv2.GaussianBlur(ratio, (0, 0), 1.5) / 2.0)
     padded = cv2.copyMakeBorder(evidence, reach, reach, reach, reach, cv2.BORDER_CONSTANT, value=-1.0)
     window = padded[y0:y1 + 2 * reach, x0:x1 + 2 * reach]
     scores = cv2.matchTemplate(window, template, cv2.TM_CCORR)
@@ -333,12 +336,12 @@ class Propagator:
     def _full(self, small):
         return _resized(small, self.frame_shape)
 
-    def _odds(self, index, small, key_mask=None, box=None):
-        """The plate's log-odds for this frame (or its `box`), or None when there is no plate
-        or the first key frame showed the subject partly in it (it moved too little)."""
+    def _odds(self, index, small, key_mask=None):
+        """The plate's log-odds for this frame, or None when there is no plate or the first key
+        frame showed the subject partly in it (it moved too little)."""
         if self._plate is None or self._plate_trusted is False:
             return None
-        difference = self._plate.difference(index, small, box)
+        difference = self._plate.difference(index, small)
         if self._plate_trusted is None:
             share = standing_out(difference, key_mask, self.settings.plate_threshold)
             self._plate_trusted = share >= self.settings.plate_share
@@ -404,10 +407,11 @@ class Propagator:
         prior = moved[0] > 0.5
         # how fast the subject moves, full-frame px per frame (its fast parts: limbs, tail)
         speed = float(np.percentile(flow_length[prior], 90)) / self.settings.work_scale if prior.any() else 0.0
+        odds = self._odds(index, small) if prior.any() else None
         # A mask cut off by the frame's edge is not the subject's shape: sliding it along the edge
         # onto subject-coloured background (a blurred pole, a hedge) crept up a band a frame.
         if self.settings.relocate and prior.any() and not touches_edge(prior):
-            shift = relocate(small, prior, self._colour, speed, self.settings)
+            shift = relocate(small, prior, self._colour, speed, self.settings, odds)
             if shift != (0, 0):
                 moved = [_shifted(m, shift) for m in moved]
                 prior = moved[0] > 0.5
@@ -416,7 +420,6 @@ class Propagator:
             result, reason = prior, lost_reason(prior, prior, self.work_shape, self._key_area, self.settings)
             carried = self._mask  # hold the last position: the subject may come back
         else:
-            odds = None if self._plate is None else (lambda box: self._odds(index, small, box=box))
             result = cut(small, prior, self._colour, self.settings, speed, odds)
             refine = result is not None and self.settings.refine_scale > self.settings.work_scale
             if result is None:

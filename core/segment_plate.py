@@ -78,17 +78,16 @@ class BackgroundPlate:
                 return None
         return builder.plate()
 
-    def difference(self, index, image, box=None):
-        """Per pixel of frame `index` (BGR uint8 at the working scale, or its `box` (y0, y1, x0,
-        x1) only), the Lab distance from its colour to the range of the plate's colours around
-        it; NaN where the plate does not know the background."""
-        y0, y1, x0, x1 = box or (0, image.shape[0], 0, image.shape[1])
-        to_box = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1]]) @ self._from_plate[index]
-        warp = dict(dsize=(x1 - x0, y1 - y0), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
-        low = cv2.warpPerspective(self._low, to_box, borderValue=(1e4, 1e4, 1e4, 0), **warp)
-        high = cv2.warpPerspective(self._high, to_box, borderValue=(-1e4,) * 3, **warp)
+    def difference(self, index, image):
+        """Per pixel of frame `index` (BGR uint8 at the working scale), the Lab distance from its
+        colour to the range of the plate's colours around it; NaN where the plate does not know
+        the background."""
+        to_frame = self._from_plate[index]
+        warp = dict(dsize=image.shape[1::-1], flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+        low = cv2.warpPerspective(self._low, to_frame, borderValue=(1e4, 1e4, 1e4, 0), **warp)
+        high = cv2.warpPerspective(self._high, to_frame, borderValue=(-1e4,) * 3, **warp)
         known = low[..., 3] > 0
-        lab = cv2.cvtColor(np.ascontiguousarray(image[y0:y1, x0:x1]), cv2.COLOR_BGR2LAB).astype(np.float32)
+        lab = cv2.cvtColor(image, cv2.COLOR_BGR2LAB).astype(np.float32)
         beyond = np.maximum(np.maximum(lab - high, low[..., :3] - lab), 0)
         distance = np.sqrt((beyond * beyond).sum(axis=2))
         distance[~known] = 0.0

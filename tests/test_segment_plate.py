@@ -55,7 +55,8 @@ def test_a_dog_the_camera_follows_at_walking_pace_is_partly_in_the_plate():
 def test_the_plate_brings_back_the_parts_the_key_colours_cannot_tell():
     """dog-agility's white head and chest in front of a green fence, with white poles elsewhere:
     the key frame's colours leave them neutral and the cut lost them at the poles. With the plate
-    the mean J is 0.815 against 0.803 (three seeds: 0.811-0.815 against 0.789-0.803)."""
+    (its odds in the cut and in relocation) the mean J is 0.840 against 0.821 (seeds 0-2:
+    0.843-0.844 against 0.813-0.817)."""
     source = FrameSource(frames_dir("dog-agility"))
     keys = {0: truth("dog-agility", source.names[0])}
     means = {}
@@ -66,7 +67,7 @@ def test_the_plate_brings_back_the_parts_the_key_colours_cannot_tell():
                   for r in propagate(frames, keys, settings, plate=clip_plate(source, settings)) if not r.key]
         means[use] = float(np.mean(scores))
     assert means[True] > means[False], means
-    assert means[True] >= 0.81, means
+    assert means[True] >= 0.83, means
 
 
 def test_frames_without_one_background_motion_have_no_plate():
@@ -101,3 +102,23 @@ def test_frames_decoded_at_half_size_match_the_full_decode_halved():
     assert half.shape == (full.shape[0] // 2, full.shape[1] // 2, 3)
     halved = cv2.resize(full, half.shape[1::-1], interpolation=cv2.INTER_AREA)
     assert np.abs(half.astype(int) - halved).mean() < 3
+
+
+def test_relocation_follows_the_plate_where_the_colours_cannot_tell():
+    """A grey subject on a grey background: the key frame's colours say nothing (the same log
+    ratio everywhere), so relocation alone keeps the moved mask where it is. With the plate's odds
+    (the subject stands out from it 6 px right of and 4 px above the moved mask) it moves the
+    mask there, as the cut reads the same evidence."""
+    from contour_mocap.core.segment import relocate
+    from contour_mocap.core.segment_colour import ColourModel
+
+    image = np.full((120, 160, 3), 128, np.uint8)
+    key = np.zeros((120, 160), bool)
+    key[40:80, 50:100] = True
+    colour = ColourModel()
+    colour.learn(image, key)
+    assert np.ptp(colour.log_ratio(image)) == 0
+    odds = np.full((120, 160), -1.0, np.float32)
+    odds[36:76, 56:106] = 1.0
+    assert relocate(image, key, colour, 0.0, SETTINGS) == (0, 0)
+    assert relocate(image, key, colour, 0.0, SETTINGS, odds) == (6, -4)
