@@ -29,7 +29,7 @@ class SegmentSettings:
 
     work_scale: float = 0.35        # GrabCut and flow run at this fraction of the frame size
     refine_scale: float = 0.7       # each cut's edge cut again at this scale (`refine_edges`; off if <= work_scale)
-    refine_band: float = 8.0        # ... within this many px either side of it
+    refine_band: float = 24.0       # ... within this many px either side of it (lower legs the coarse cut lost)
     inner_radius: float = 8.0       # sure subject: the moved mask eroded by this much
     outer_radius: float = 32.0      # sure background: beyond the moved mask dilated by this much
     motion_gain: float = 3.0        # ... plus this times the subject's speed (px/frame): fast

@@ -308,6 +308,38 @@ def test_edge_refinement_moves_only_the_output_edge_near_it_and_towards_the_trut
     assert np.mean(gains) > 0.005
 
 
+
+def test_the_finer_cut_brings_back_lower_legs_the_coarse_cut_lost(tmp_path):
+    """The rendered Horse Walk: dark lower legs and hooves on dark ground, 3-5 px across at the
+    working scale, which the coarse cut drops. The finer cut may move the edge `refine_band` px
+    either side of the coarse one; at 24 px it misses a quarter fewer of the legs' pixels (the
+    lower 45 % of the horse) than at 8 (12,164 against 15,986 over 15 frames), its J not lower."""
+    from contour_mocap.bench import datasets
+    from contour_mocap.bench.segmentation import DatasetClip
+
+    ensure_registered()
+    clip = DatasetClip(datasets.build("gltf:Horse.glb:Walk", tmp_path, DATA, 16, (854, 480)).root)
+    keys = {0: clip.truth(0)}
+
+    def missed_legs_and_j(settings):
+        frames = ((i, image) for i, _, image in clip.source.frames())
+        missed, scores = 0, []
+        for result in propagate(frames, keys, settings, plate=clip_plate(clip.source, settings)):
+            if result.key:
+                continue
+            answer = clip.truth(result.index)
+            rows = np.flatnonzero(answer.any(axis=1))
+            legs = np.zeros_like(answer)
+            legs[int(rows[0] + 0.55 * (rows[-1] - rows[0])):] = True
+            missed += int((answer & ~result.mask & legs).sum())
+            scores.append(jaccard(result.mask, answer))
+        return missed, float(np.mean(scores))
+
+    assert SegmentSettings().refine_band > 8
+    wide, narrow = missed_legs_and_j(SegmentSettings()), missed_legs_and_j(SegmentSettings(refine_band=8.0))
+    assert wide[0] <= 0.85 * narrow[0], (wide, narrow)
+    assert wide[1] >= narrow[1], (wide, narrow)
+
 def test_bad_edge_refinement_settings_are_named():
     with pytest.raises(InputError, match="refine_scale"):
         SegmentSettings(refine_scale=1.5)
