@@ -47,6 +47,8 @@ def add_arguments(parser):
     parser.add_argument("--seg-seed", type=int, default=None,
                         help="Segment Subject's Seed (default: the operator's own); runs with other seeds show "
                              "how far a row's scores move by chance")
+    parser.add_argument("--seg-band", type=float, default=None,
+                        help="Segment Subject's Edge Band, frame px (default: the operator's own)")
 
 
 def default_reference(dataset):
@@ -167,11 +169,11 @@ def run(args):
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
                "data_root": str(args.data_root), "solver": args.solver,
                "motion": {"turns": args.turns, "depth": args.depth}, "seg_scale": args.seg_scale,
-               "seg_seed": args.seg_seed}
+               "seg_seed": args.seg_seed, "seg_band": args.seg_band}
     result = pipeline.run(dataset.root, reference, options)
     finished = time.perf_counter()
     report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "motion": options["motion"],
-              "seg_scale": args.seg_scale, "seg_seed": args.seg_seed,
+              "seg_scale": args.seg_scale, "seg_seed": args.seg_seed, "seg_band": args.seg_band,
               "frames": len(result["frames"]),
               **score(dataset, result, reference),
               "total_seconds": finished - built, "dataset_seconds": built - started,

@@ -59,6 +59,10 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
                                             "close to the edge only (thin legs, hooves, gaps between legs); "
                                             "0 (or not above the Working Scale) leaves the Working Scale's "
                                             "edge, about twice as fast on one core")
+    refine_band: FloatProperty(name="Edge Band", default=SegmentSettings().refine_band, min=2.0, soft_max=64.0,
+                               description="How far (frame pixels) the Edge Scale's cut may move the edge either "
+                                           "side: wider brings back lower legs and hooves the Working Scale lost, "
+                                           "at more time; narrower keeps out more background of the animal's colour")
     seed: IntProperty(name="Seed", default=SegmentSettings().seed, min=0,
                       description="Of the colour models' random sampling: the same seed gives the same masks; "
                                   "another shows how much the masks depend on chance")
@@ -71,7 +75,8 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
 
 def segment_settings(settings):
     """The core's SegmentSettings from the clip's segmentation properties."""
-    return SegmentSettings(work_scale=settings.work_scale, refine_scale=settings.refine_scale, seed=settings.seed)
+    return SegmentSettings(work_scale=settings.work_scale, refine_scale=settings.refine_scale,
+                           refine_band=settings.refine_band, seed=settings.seed)
 
 
 def cache_folder(clip, settings):

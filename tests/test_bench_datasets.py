@@ -190,6 +190,7 @@ def test_seeds_table_gives_each_score_s_mean_and_range_and_counts_failures():
     args = argparse.ArgumentParser()
     add_arguments(args)
     assert args.parse_args(["--dataset", "demo", "--out", "x.json", "--seg-seed", "2"]).seg_seed == 2
+    assert args.parse_args(["--dataset", "demo", "--out", "x.json", "--seg-band", "8"]).seg_band == 8.0
     run = {"segmentation": {"iou_mean": 0.9}, "tracking": {"silhouette_iou_mean": 0.8, "pck_0.1": 0.75,
                                                             "pck_0.2": 0.9, "fps": 10.0}}
     other = {"segmentation": {"iou_mean": 0.8}, "tracking": {"silhouette_iou_mean": 0.6, "pck_0.1": 0.25,

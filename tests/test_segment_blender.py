@@ -92,6 +92,27 @@ def test_the_seed_reaches_the_cut_and_the_same_seed_gives_the_same_masks(blender
     assert other[0] == default[0] and other[1:] != default[1:]   # the key frame is the artist's
 
 
+
+def test_the_edge_band_reaches_the_cut(blender, clip, tmp_path):
+    """Segment Subject's Edge Band is how far the finer edge cut may move the edge: the core gets
+    the property's value, and a narrower band writes other masks after the key frame (the key
+    is the artist's)."""
+    from contour_mocap.operators.segment import segment_settings
+
+    bpy = blender
+    settings = _six_frames_from_the_truth(bpy, clip)
+    assert settings.refine_band == SegmentSettings().refine_band
+
+    def masks(band):
+        settings.refine_band = band
+        assert segment_settings(settings).refine_band == band
+        assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
+        folder = tmp_path / settings.cache_dir[2:]
+        return [(folder / f"{i:05d}.png").read_bytes() for i in range(6)]
+
+    wide, narrow = masks(SegmentSettings().refine_band), masks(4.0)
+    assert wide[0] == narrow[0] and all(w != n for w, n in zip(wide[1:], narrow[1:]))
+
 def test_segment_from_a_box(blender, clip, tmp_path):
     bpy = blender
     settings = clip.contour_mocap_segment
