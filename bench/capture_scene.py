@@ -103,18 +103,16 @@ def mask_datablock(mask, size, name="Subject"):
     return datablock
 
 
-def _segment(scene, clip, dataset, segment_from, work_scale=None, seed=None, refine_band=None):
+def _segment(scene, clip, dataset, segment_from, segment_settings):
     """Segment Subject from the ground-truth mask of frame `segment_from` (default: the initial
-    frame) into the cache beside the saved .blend, at `work_scale` with `seed` and the Edge Band
-    `refine_band` (default: the operator's); returns the seconds it took."""
+    frame) into the cache beside the saved .blend, its settings (`work_scale`, `seed`,
+    `refine_band`, ...) set from `segment_settings` where a value is given (the operator's
+    own elsewhere); returns the seconds it took."""
     first = dataset.initial_frame if segment_from is None else segment_from
     settings = clip.contour_mocap_segment
-    if work_scale is not None:
-        settings.work_scale = work_scale
-    if seed is not None:
-        settings.seed = seed
-    if refine_band is not None:
-        settings.refine_band = refine_band
+    for name, value in (segment_settings or {}).items():
+        if value is not None:
+            setattr(settings, name, value)
     settings.init_source = "MASK"
     settings.mask = mask_datablock(dataset.read_mask(first), dataset.size)
     settings.frame_start = first + 1
@@ -123,11 +121,12 @@ def _segment(scene, clip, dataset, segment_from, work_scale=None, seed=None, ref
     return time.perf_counter() - started
 
 
-def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", segment_from=None, work_scale=None,
-          seed=None, refine_band=None):
+def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", segment_from=None,
+          segment_settings=None):
     """Build and save the capture scene, segmented from the ground-truth mask of frame
-    `segment_from` (default: the initial frame) at Segment Subject's `work_scale`, `seed` and
-    `refine_band` (default: its own); returns (armature, segmentation seconds)."""
+    `segment_from` (default: the initial frame) with Segment Subject's properties set from
+    `segment_settings` ({name: value}, None for its own); returns (armature, segmentation
+    seconds)."""
     dataset = Dataset.open(dataset_dir)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     if not hasattr(bpy.types, "CONTOUR_MOCAP_OT_fit_initial_pose"):
@@ -139,7 +138,7 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", s
     seconds = None
     if camera == "solve":   # the solve leaves out tracks on the segmented subject: segment first
         bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
-        seconds = _segment(scene, clip, dataset, segment_from, work_scale, seed, refine_band)
+        seconds = _segment(scene, clip, dataset, segment_from, segment_settings)
     world_to_scene = _known_camera(scene, dataset) if camera == "known" else _solved_camera(context, dataset)
     run_operator(bpy.ops.contour_mocap.setup_scene, follow_solve=(camera == "solve"))
     plane = scene.contour_mocap_camera.subject_plane
@@ -160,7 +159,7 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", s
     armature = context.active_object
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
     if seconds is None:
-        seconds = _segment(scene, clip, dataset, segment_from, work_scale, seed, refine_band)
+        seconds = _segment(scene, clip, dataset, segment_from, segment_settings)
     scene.frame_set(dataset.initial_frame + 1)
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
     return armature, seconds

@@ -68,8 +68,9 @@ def run(dataset_dir, reference, options):
     segment_from = 0 if dataset.meta["name"].startswith("davis") else dataset.initial_frame
     armature, segmentation_seconds = capture_scene.build(
         dataset_dir, work / "scene.blend", camera=options.get("camera", "known"), reference=reference,
-        segment_from=segment_from, work_scale=options.get("seg_scale"), seed=options.get("seg_seed"),
-        refine_band=options.get("seg_band"))
+        segment_from=segment_from, segment_settings={"work_scale": options.get("seg_scale"),
+                                                     "seed": options.get("seg_seed"),
+                                                     "refine_band": options.get("seg_band")})
     context = bpy.context
     scene = context.scene
     clip = scene.active_clip

@@ -209,8 +209,7 @@ def relocate(image, prior, colour, speed, settings, odds=None):
     cols = np.flatnonzero(prior.any(axis=0))
     y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
     template = prior[y0:y1, x0:x1].astype(np.float32)
-    ratio = colour.log_ratio(image) if odds is None else colour.log_ratio(image) + odds
-    evidence = np.tanh(cv2.GaussianBlur(ratio, (0, 0), 1.5) / 2.0)
+    evidence = np.tanh(cv2.GaussianBlur(colour.evidence(image, odds), (0, 0), 1.5) / 2.0)
     padded = cv2.copyMakeBorder(evidence, reach, reach, reach, reach, cv2.BORDER_CONSTANT, value=-1.0)
     window = padded[y0:y1 + 2 * reach, x0:x1 + 2 * reach]
     scores = cv2.matchTemplate(window, template, cv2.TM_CCORR)

@@ -142,10 +142,14 @@ class ColourModel:
         per pixel: how unlike the clip's background plate it is) adds to that channel.
         """
         lab = cv2.cvtColor(image, cv2.COLOR_BGR2LAB)
-        ratio = self.log_ratio(image) if odds is None else self.log_ratio(image) + odds
-        ratio = np.clip(ratio * _RATIO_GAIN + 128, 0, 255).astype(np.uint8)
+        ratio = np.clip(self.evidence(image, odds) * _RATIO_GAIN + 128, 0, 255).astype(np.uint8)
         return np.ascontiguousarray(np.dstack([lab[..., 0], ratio, lab[..., 2]]))
 
     def log_ratio(self, image):
         """Per pixel log p(colour | subject) - log p(colour | background)."""
         return self.log_ratio_table[_bin_index(image)]
+
+    def evidence(self, image, odds=None):
+        """Per pixel subject log-odds: the log ratio plus `odds` (the background plate's, or None).
+        The cut's feature image and relocation both read this."""
+        return self.log_ratio(image) if odds is None else self.log_ratio(image) + odds
