@@ -8,7 +8,7 @@ import pytest
 
 from contour_mocap.bench.tracker_compare import QUATERNIUS_SUBJECT as SUBJECT
 from contour_mocap.bench.tracker_compare import side_clip
-from contour_mocap.core import leg_labels, silhouette_tracker
+from contour_mocap.core import leg_labels, pose_hypotheses, silhouette_tracker
 from contour_mocap.core.components import LEFT_HIND_LEG, RIGHT_HIND_LEG
 from contour_mocap.core.fit import joints_of
 from contour_mocap.core.skeleton import forward_kinematics
@@ -95,7 +95,7 @@ def test_a_stretch_left_with_the_hind_legs_exchanged_is_relabelled(walk):
     for f in range(start, stop):
         fit = silhouette_tracker._FrameFit(model, masks[f], projections[f], SUBJECT, settings)
         world = fit.world_of(truth[f])
-        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
+        delta = pose_hypotheses.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
         tracked[f] = silhouette_tracker.apply_increment(model, truth[f], world, fit.freedoms, delta, fit.plane_axes)[0]
     alternatives = []
     for f in range(1, len(truth)):
@@ -213,7 +213,7 @@ def test_the_husky_walk_shows_its_gait_and_keeps_its_labels():
 
     def exchanged_pose(basis, pair):
         world = fit.world_of(basis)
-        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
+        delta = pose_hypotheses.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
         return silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.plane_axes)[0]
 
     def relabel(tracked, extra, gait_weight):

@@ -7,7 +7,7 @@ import pytest
 
 from contour_mocap.bench.tracker_compare import QUATERNIUS_SUBJECT as SUBJECT
 from contour_mocap.bench.tracker_compare import model_masks, side_clip
-from contour_mocap.core import paper_tracker, silhouette_tracker
+from contour_mocap.core import paper_tracker, pose_hypotheses, silhouette_tracker
 from contour_mocap.core.fit import silhouette_of
 from contour_mocap.core.key_smoothing import smooth_poses
 from contour_mocap.core.metrics import silhouette_iou
@@ -55,7 +55,7 @@ def test_swapped_leg_start(gallop):
     world = fit.world_of(bases[0])
     basis = bases[0]
     for pair in silhouette_tracker.LEG_PAIRS:
-        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
+        delta = pose_hypotheses.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
         assert np.abs(delta).max() > np.radians(5)        # the start really differs
         basis, world = silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.plane_axes)
     _, paper = track(paper_tracker, model, basis, masks[:4], projections[:4])
@@ -171,7 +171,7 @@ def _swapped_start(gallop):
                                        silhouette_tracker.SilhouetteTrackerSettings())
     basis, world = bases[0], fit.world_of(bases[0])
     for pair in silhouette_tracker.LEG_PAIRS:
-        delta = silhouette_tracker.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
+        delta = pose_hypotheses.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
         basis, world = silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.plane_axes)
     paws = [int(max(np.flatnonzero(model.components == c), key=lambda b: model.depth[b])) for c in (2, 3, 4, 5)]
     return fit, basis, paws
@@ -483,7 +483,7 @@ def test_the_beam_hands_over_to_the_labelling_that_fits_the_next_frames(gallop):
     world = fit.world_of(bases[0])
     swapped, swapped_world = bases[0], world
     for pair in silhouette_tracker.LEG_PAIRS:
-        delta = silhouette_tracker.swapped_increment(model, swapped_world, fit.freedoms, fit.plane_axes, pair)
+        delta = pose_hypotheses.swapped_increment(model, swapped_world, fit.freedoms, fit.plane_axes, pair)
         swapped, swapped_world = silhouette_tracker.apply_increment(model, swapped, swapped_world, fit.freedoms,
                                                                     delta, fit.plane_axes)
     legs = np.flatnonzero(np.isin(model.components, [LEFT_FORELEG, RIGHT_FORELEG, LEFT_HIND_LEG, RIGHT_HIND_LEG]))
