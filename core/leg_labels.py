@@ -50,6 +50,7 @@ GAIT_FRAMES = 20         # ... over at least this many frames
 GAIT_SIGN = 0.25         # ... and of the swings themselves at its lag, for its sign to be known
 GAIT_STEPS = 4           # re-decisions of a pair with the gait term, at most
 SIDE_ON = 0.5            # body length seen (shoulder to hip, in leg lengths) below which a frame shows no swing
+SAMPLED_FINELY = 0.09    # a pair's bone ends moving at most this (leg lengths a frame, median) are sampled finely
 
 
 def _leg_ends(model, heads, tails, component):
@@ -215,9 +216,15 @@ def relabelled(model, start_basis, start_P, bases, alternatives, projections, pa
                gait_weight=0.0):
     """The run's bases with each pair's labelling chosen over the whole run.
 
-    bases: (T, J, 4, 4) tracked; alternatives: per frame, per pair (basis, extra cost share) or
-    None; projections: per frame 3x4; pairs: the fore pair, then the hind pair; gait_weight:
-    the gait term's (0: each pair alone). Returns (new bases, (T,) bool: the frame changed).
+    bases: (T, J, 4, 4) tracked; alternatives: per frame, per pair its other labelling (a
+    silhouette_tracker.OtherLabelling) or None; projections: per frame 3x4; pairs: the fore
+    pair, then the hind pair; gait_weight: the gait term's (0: each pair alone). Returns (new
+    bases, (T,) bool: the frame changed).
+
+    A pair the run samples finely (`sampled_finely`) is decided on its other labelling as
+    the image shows it; a pair sampled coarsely on the one with its joint angles exchanged,
+    which fits the silhouette a little worse and so lets only a clear bounce change the
+    labels (docs/tracker_beyond.md, fourteenth session).
     """
     bases = np.array(bases, np.float64)
     changed = np.zeros(len(bases), bool)
@@ -225,7 +232,15 @@ def relabelled(model, start_basis, start_P, bases, alternatives, projections, pa
         return bases, changed
     worlds = [forward_kinematics(model.skeleton, basis, root=model.armature_matrix) for basis in bases]
     start_world = forward_kinematics(model.skeleton, np.asarray(start_basis, np.float64), root=model.armature_matrix)
-    series = labelling_series(model, start_world, start_P, worlds, alternatives, projections, pairs)
+    built = {way: [None if options is None else tuple(None if o is None else getattr(o, way) for o in options)
+                   for options in alternatives] for way in ("in_image", "by_angles")}
+    series = labelling_series(model, start_world, start_P, worlds, built["in_image"], projections, pairs)
+    coarse = [p for p in series if not sampled_finely(series[p][0])]
+    if coarse:
+        by_angles = labelling_series(model, start_world, start_P, worlds, built["by_angles"], projections, pairs)
+        series.update({p: by_angles[p] for p in coarse})
+    read = [None if image is None else tuple(angles[p] if p in coarse else image[p] for p in range(len(image)))
+            for image, angles in zip(built["in_image"], built["by_angles"])]
     weights = data_weight, switch_cost, largest
     chosen = {p: choose_labellings(*series[p], *weights) for p in series}
     if gait_weight > 0 and len(series) == 2:
@@ -237,9 +252,21 @@ def relabelled(model, start_basis, start_P, bases, alternatives, projections, pa
     for p, pick in chosen.items():
         bones = np.isin(model.components, pairs[p])
         for t in np.flatnonzero(pick[1:]):
-            bases[t][bones] = alternatives[t][p][0][bones]
+            bases[t][bones] = read[t][p][0][bones]
         changed |= pick[1:]
     return bases, changed
+
+
+def sampled_finely(tracked, most=SAMPLED_FINELY):
+    """True when the frames sample a pair's swing finely enough for the motion term to tell a
+    bounce from a swing: its bone ends (T, K, 2, in leg lengths) move at most `most` leg
+    lengths a frame (median over the run). Walks move 0.03-0.06; a gallop at 25 frames/s,
+    turning its legs 20-30 degrees a frame, 0.11-0.14, and between two such frames a swing
+    through a crossing and a bounce back look much alike."""
+    if len(tracked) < 2:
+        return True
+    moved = np.sqrt(((tracked[1:] - tracked[:-1]) ** 2).sum(axis=2)).mean(axis=1)
+    return bool(np.median(moved) <= most)
 
 
 def labelling_series(model, start_world, start_P, worlds, alternatives, projections, pairs):

@@ -52,6 +52,57 @@ def swapped_increment(model, world, freedoms, axes, pair, skip=0):
     return delta
 
 
+def exchanged_in_image(fit, world, pair):
+    """The increment giving a leg pair its other labelling as the image shows it: each leg's
+    bones turned in its own sagittal plane, top down, so that each bone's tail lands on the
+    point of that plane seen where its partner's tail is seen.
+
+    Exchanging the joint angles (`swapped_increment`) gives each leg the other's shape, but
+    not the other's place in the image: the two legs stand on either side of the body, one
+    nearer the camera, and their tops differ, so the exchanged legs land a few pixels to a few
+    dozen (the default dog's hind legs, which hang from the pelvis at different angles) from
+    where the partner was seen, and a short refit does not close that: the other labelling
+    then scored as fitting the silhouette worse than it does (docs/tracker_beyond.md,
+    fourteenth session)."""
+    model, freedoms = fit.model, fit.freedoms
+    body = FreedomAxes.of(fit.axes_at(world)).body
+    lengths, mirror, parents = model.skeleton.lengths, model.skeleton.mirror, model.parents
+    heads = world[:, :3, 3]
+    tails = heads + world[:, :3, 1] * lengths[:, None]
+    in_plane = {int(b): row for row, (b, a) in enumerate(zip(freedoms.bones, freedoms.axes)) if a == 2}
+    delta = np.zeros(freedoms.size)
+    for leg in pair:
+        bones = np.flatnonzero(model.components == leg)
+        bones = bones[np.argsort(model.depth[bones], kind="stable")]
+        # each bone end in the body's (x, y): turning a bone about body z moves its subtree within
+        # planes of constant z, so the turns compose in 2D
+        ends = {int(b): (heads[b] @ body[:, :2], tails[b] @ body[:, :2]) for b in bones}
+        below = {int(b): [int(c) for c in bones if _descends(parents, int(c), int(b))] for b in bones}
+        for bone in ends:
+            row, partner = in_plane.get(bone), int(mirror[bone])
+            if row is None or partner < 0:
+                continue
+            seen = project(fit.P, tails[partner][None])[0][0]
+            target = _plane_point(fit, seen, tails[bone], body[:, 2])
+            if target is None:
+                continue
+            head, tail = ends[bone]
+            to_target, along = target @ body[:, :2] - head, tail - head
+            turn = (np.arctan2(to_target[1], to_target[0]) - np.arctan2(along[1], along[0]) + np.pi) % (2 * np.pi) - np.pi
+            delta[row] = turn
+            rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+            for child in below[bone]:
+                ends[child] = tuple(head + rotation @ (point - head) for point in ends[child])
+    return delta
+
+
+def _descends(parents, bone, ancestor):
+    """True when `bone` is `ancestor` or lies below it."""
+    while bone >= 0 and bone != ancestor:
+        bone = int(parents[bone])
+    return bone == ancestor
+
+
 def pinned_pair(fit, pair):
     """A pin on either leg of the pair: the artist says which leg is which, so the other labelling
     is worth a refit even where the legs are apart (a pair tracked exchanged, pinned right, is too

@@ -38,6 +38,7 @@ The fit runs at `scale` of the image resolution (the fields and outlines are sma
 """
 
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -48,7 +49,8 @@ from .fit import silhouette_triangles
 from .joint_increment import (FreedomAxes, Freedoms, LimitTest, SkinnedPoints, apply_increment, axis_generators,
                               point_jacobian, row_axes, turned_bases)
 from .metrics import silhouette_iou
-from .pose_hypotheses import LEG_PAIRS, pinned_pair, reach_uncovered, swap_tests, swapped_increment, turned_round
+from .pose_hypotheses import (LEG_PAIRS, exchanged_in_image, pinned_pair, reach_uncovered, swap_tests, swapped_increment,
+                              turned_round)
 from .silhouette import bounding_box, model_contour, project, rasterize
 from .skeleton import forward_kinematics
 from .subject_field import subject_field
@@ -139,7 +141,7 @@ class SilhouetteResult:
     beam: tuple = None             # see SilhouetteState.beam
     runner_up: tuple = None        # (state, data cost) of the swap test's closest losing labelling, within beam_share
     switched: bool = False         # the beam's other labelling took over on this frame
-    alternatives: tuple = None     # per leg pair (basis, extra cost share) of its other labelling, or None (other_labellings)
+    alternatives: tuple = None     # per leg pair its OtherLabelling, or None (other_labellings)
     pinned: frozenset = frozenset()  # see SilhouetteState.pinned
 
     @property
@@ -670,23 +672,38 @@ def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrac
     return result
 
 
+class OtherLabelling(NamedTuple):
+    """A leg pair's other labelling at a tracked frame, built two ways, each (basis, its data
+    cost over the tracked pose's, minus 1): `in_image`, each leg turned onto where its partner
+    is seen (`exchanged_in_image`), and `by_angles`, the pair's joint angles exchanged
+    (`swapped_increment`). The run's relabelling takes one of the two per pair
+    (core.leg_labels.relabelled)."""
+
+    in_image: tuple
+    by_angles: tuple
+
+
 def other_labellings(model, basis, cost, mask, P, subject_frame, settings, side_on=None, pins=None, field_=None):
     """Each leg pair's other labelling at a tracked pose `basis` (of data `cost`, on its own
-    outline), for the run's relabelling (core.leg_labels): the pair's in-plane joint angles
-    exchanged and refitted for `relabel_iterations` steps. Per pair: (basis, its data cost over
-    the tracked pose's, minus 1), or None where the exchange changes nothing or a leg of the
-    pair is pinned (the artist's pins decide its labels there, and the run's relabelling keeps
-    them: otherwise the motion term, seeing the correction's jump, undid it)."""
+    outline), for the run's relabelling (core.leg_labels), each built both ways of
+    `OtherLabelling` and refitted for `relabel_iterations` steps; None where the exchange
+    changes nothing or a leg of the pair is pinned (the artist's pins decide its labels there,
+    and the run's relabelling keeps them: otherwise the motion term, seeing the correction's
+    jump, undid it)."""
     fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on, field_)
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     options = []
     for pair in LEG_PAIRS:
-        delta = swapped_increment(model, world, fit.freedoms, fit.axes_at(world), pair)
-        if not delta.any() or pinned_pair(fit, pair):
+        deltas = (exchanged_in_image(fit, world, pair),
+                  swapped_increment(model, world, fit.freedoms, fit.axes_at(world), pair))
+        if not all(delta.any() for delta in deltas) or pinned_pair(fit, pair):
             options.append(None)
             continue
-        other, _ = fit.refit(basis, world, delta, settings.relabel_iterations)
-        options.append((other.basis.copy(), other.cost / max(cost, 1e-12) - 1.0))
+        built = []
+        for delta in deltas:
+            other, _ = fit.refit(basis, world, delta, settings.relabel_iterations)
+            built.append((other.basis.copy(), other.cost / max(cost, 1e-12) - 1.0))
+        options.append(OtherLabelling(*built))
     return tuple(options)
 
 

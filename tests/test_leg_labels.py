@@ -89,14 +89,16 @@ def test_a_stretch_left_with_the_hind_legs_exchanged_is_relabelled(walk):
     cross = crossings(model, truth, projections)
     assert len(cross) >= 2 and cross[1] < len(truth) - 2, cross
     start, stop = cross[0], cross[1]             # between two crossings: a whole swing
-    # the tracked poses: the truth, with the hind legs' labels exchanged from one crossing to the next
+    # the tracked poses: the truth, with the hind legs' labels exchanged from one crossing to the
+    # next as a tracker leaves them: the legs where the image shows the truth's, each under the
+    # other's name
     tracked = truth.copy()
     pair = silhouette_tracker.LEG_PAIRS[1]
     for f in range(start, stop):
         fit = silhouette_tracker._FrameFit(model, masks[f], projections[f], SUBJECT, settings)
         world = fit.world_of(truth[f])
-        delta = pose_hypotheses.swapped_increment(model, world, fit.freedoms, fit.plane_axes, pair)
-        tracked[f] = silhouette_tracker.apply_increment(model, truth[f], world, fit.freedoms, delta, fit.plane_axes)[0]
+        delta = pose_hypotheses.exchanged_in_image(fit, world, pair)
+        tracked[f] = silhouette_tracker.apply_increment(model, truth[f], world, fit.freedoms, delta, fit.axes_at(world))[0]
     alternatives = []
     for f in range(1, len(truth)):
         fit = silhouette_tracker._FrameFit(model, masks[f], projections[f], SUBJECT, settings)
@@ -114,6 +116,14 @@ def test_a_stretch_left_with_the_hind_legs_exchanged_is_relabelled(walk):
     assert changed[stretch].all()
     assert after[stretch].max() < 0.5 * before[stretch].min()
     assert after.mean() < 0.5 * before.mean()
+    # the other labelling built by exchanging the joint angles instead lands the legs off where
+    # the image shows them, fits worse than the wrong labels, and leaves the stretch as it is
+    by_angles = [tuple(None if o is None else o._replace(in_image=o.by_angles) for o in options)
+                 for options in alternatives]
+    _, unchanged = leg_labels.relabelled(model, truth[0], projections[0], tracked[1:], by_angles, projections[1:],
+                                         silhouette_tracker.LEG_PAIRS, settings.relabel_data_weight,
+                                         settings.relabel_switch_cost, settings.relabel_largest)
+    assert not unchanged[stretch].any()
 
 
 def test_a_track_run_relabels_once_and_keeps_the_start(walk):
@@ -217,7 +227,9 @@ def test_the_husky_walk_shows_its_gait_and_keeps_its_labels():
         return silhouette_tracker.apply_increment(model, basis, world, fit.freedoms, delta, fit.plane_axes)[0]
 
     def relabel(tracked, extra, gait_weight):
-        alternatives = [tuple((exchanged_pose(basis, pair), extra[f][p]) for p, pair in enumerate(pairs))
+        # both ways of building the other labelling given alike: the test is about the gait
+        alternatives = [tuple(silhouette_tracker.OtherLabelling(*[(exchanged_pose(basis, pair), extra[f][p])] * 2)
+                              for p, pair in enumerate(pairs))
                         for f, basis in enumerate(tracked[1:], start=1)]
         return leg_labels.relabelled(model, truth[0], projections[0], tracked[1:], alternatives, projections[1:],
                                      pairs, settings.relabel_data_weight, settings.relabel_switch_cost,
@@ -243,3 +255,34 @@ def test_the_husky_walk_shows_its_gait_and_keeps_its_labels():
     print("crossings", cross, "changed", np.flatnonzero(changed) + 1, "hind error", before.mean(), "->", after.mean())
     assert np.array_equal(np.flatnonzero(changed) + 1, np.arange(start, stop))
     assert after.mean() < 0.01 * before.mean()
+
+
+def test_a_pair_is_decided_on_the_labelling_its_sampling_can_tell():
+    """Swinging legs sampled finely (a walk: 0.03-0.06 leg lengths a frame) are decided on the
+    other labelling as the image shows it; sampled coarsely (a gallop at its 25 frames/s,
+    0.11-0.14, where a swing through a crossing and a bounce back look alike between frames) on
+    the one with the joint angles exchanged. Here the two are offered with opposite extra costs,
+    so which one was read shows in what changes."""
+    slow, fast = swinging_pair(40, 48.0), swinging_pair(40, 8.0)
+    assert leg_labels.sampled_finely(slow / np.abs(slow).max())
+    assert not leg_labels.sampled_finely(fast / np.abs(fast).max())
+    settings = silhouette_tracker.SilhouetteTrackerSettings()
+    pairs = silhouette_tracker.LEG_PAIRS
+    for action, fine in (("Walk", True), ("Gallop", False)):
+        model, truth, projections, masks = side_clip(data_path("quaternius_animated_animals", "Husky.glb"), action,
+                                                     16, WIDTH, HEIGHT)
+        alternatives = []
+        for f in range(1, len(truth)):
+            fit = silhouette_tracker._FrameFit(model, masks[f], projections[f], SUBJECT, settings)
+            world = fit.world_of(truth[f])
+            options = []
+            for pair in pairs:
+                exchanged = silhouette_tracker.apply_increment(
+                    model, truth[f], world, fit.freedoms, pose_hypotheses.exchanged_in_image(fit, world, pair),
+                    fit.axes_at(world))[0]
+                options.append(silhouette_tracker.OtherLabelling((exchanged, -1.0), (exchanged, 1.0)))
+            alternatives.append(tuple(options))
+        _, changed = leg_labels.relabelled(model, truth[0], projections[0], truth[1:], alternatives, projections[1:],
+                                           pairs, settings.relabel_data_weight, settings.relabel_switch_cost,
+                                           settings.relabel_largest)
+        assert changed.any() == fine, action

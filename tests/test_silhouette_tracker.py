@@ -582,6 +582,36 @@ def test_a_hypothesis_far_behind_is_dropped_and_the_winner_is_not(gallop):
     assert np.abs(results[0.25].basis - results[0.0].basis).max() < 1e-9
 
 
+def test_the_other_labelling_is_built_where_the_image_shows_the_partner(gallop):
+    """A leg pair's other labelling for the run's relabelling: each leg turned in its own plane
+    so that its bones' tails land where the partner's are seen lands them within 2.3 working px
+    (1.7 on average) on the Husky's gallop; exchanging the joint angles lands them 3.4 px off on
+    average, up to 5.1 (the legs hang from either side of the body, one nearer the camera)."""
+    from contour_mocap.core.joint_increment import LimitTest
+    from contour_mocap.core.silhouette import project
+
+    model, truth, projections, masks = gallop
+    settings = silhouette_tracker.SilhouetteTrackerSettings()
+    errors = {"image": [], "angles": []}
+    for basis, P, mask in zip(truth, projections, masks):
+        fit = silhouette_tracker._FrameFit(model, mask, P, SUBJECT, settings)
+        world = fit.world_of(basis)
+
+        def tails(w, bones):
+            return project(fit.P, w[bones, :3, 3] + w[bones, :3, 1] * model.skeleton.lengths[bones, None])[0]
+
+        for pair in silhouette_tracker.LEG_PAIRS:
+            bones = np.flatnonzero(np.isin(model.components, pair) & (model.skeleton.mirror >= 0))
+            for way, delta in (("image", pose_hypotheses.exchanged_in_image(fit, world, pair)),
+                               ("angles", pose_hypotheses.swapped_increment(model, world, fit.freedoms,
+                                                                            fit.axes_at(world), pair))):
+                _, moved, _ = fit.step_with_limits(basis, world, delta, LimitTest(model, basis))
+                off = np.linalg.norm(tails(moved, bones) - tails(world, model.skeleton.mirror[bones]), axis=1)
+                errors[way].append(off.mean())
+    assert max(errors["image"]) < 3.0, errors
+    assert np.mean(errors["image"]) < 0.6 * np.mean(errors["angles"]), errors
+
+
 def test_limit_test_reads_every_rotation_order_as_its_own():
     """The default dog's bones have four Euler orders and LimitTest converts them all as 'XYZ'
     with each bone's axes permuted into its order: its angles must be each order's own
