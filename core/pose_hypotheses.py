@@ -66,7 +66,7 @@ def exchanged_in_image(fit, world, pair):
     fourteenth session)."""
     model, freedoms = fit.model, fit.freedoms
     body = FreedomAxes.of(fit.axes_at(world)).body
-    lengths, mirror, parents = model.skeleton.lengths, model.skeleton.mirror, model.parents
+    lengths, mirror = model.skeleton.lengths, model.skeleton.mirror
     heads = world[:, :3, 3]
     tails = heads + world[:, :3, 1] * lengths[:, None]
     in_plane = {int(b): row for row, (b, a) in enumerate(zip(freedoms.bones, freedoms.axes)) if a == 2}
@@ -77,7 +77,6 @@ def exchanged_in_image(fit, world, pair):
         # each bone end in the body's (x, y): turning a bone about body z moves its subtree within
         # planes of constant z, so the turns compose in 2D
         ends = {int(b): (heads[b] @ body[:, :2], tails[b] @ body[:, :2]) for b in bones}
-        below = {int(b): [int(c) for c in bones if _descends(parents, int(c), int(b))] for b in bones}
         for bone in ends:
             row, partner = in_plane.get(bone), int(mirror[bone])
             if row is None or partner < 0:
@@ -91,16 +90,9 @@ def exchanged_in_image(fit, world, pair):
             turn = (np.arctan2(to_target[1], to_target[0]) - np.arctan2(along[1], along[0]) + np.pi) % (2 * np.pi) - np.pi
             delta[row] = turn
             rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
-            for child in below[bone]:
-                ends[child] = tuple(head + rotation @ (point - head) for point in ends[child])
+            for child in bones[model.subtree[bone, bones]]:
+                ends[int(child)] = tuple(head + rotation @ (point - head) for point in ends[int(child)])
     return delta
-
-
-def _descends(parents, bone, ancestor):
-    """True when `bone` is `ancestor` or lies below it."""
-    while bone >= 0 and bone != ancestor:
-        bone = int(parents[bone])
-    return bone == ancestor
 
 
 def pinned_pair(fit, pair):

@@ -20,9 +20,9 @@ hypothesis (their joint angles exchanged) and the better fit is kept; how close 
 lowers the frame's confidence; when it was close, the losing labelling is tracked alongside for
 a few frames (a two-hypothesis beam) and takes over if it fits them better. A subject region
 the model leaves uncovered (a leg stepping out while the model's leg stayed with its partner)
-is offered to the nearest pair's legs: each is
-turned into it and refitted, kept when it fits better (these tests: core.pose_hypotheses). A leg without outline points (hidden)
-while its partner has some is held towards the partner's joint angles. The whole body also turns in the plane about
+is offered to the nearest pair's legs: each is turned into it and refitted, kept when it fits
+better (these tests: core.pose_hypotheses). A leg without outline points (hidden) while its
+partner has some is held towards the partner's joint angles. The whole body also turns in the plane about
 the root (tilt, about subject z: sitting up, rearing) when the rig's root bone carries no skin
 and so is no freedom of its own. Out of the plane: root yaw (about subject y, on by default),
 root depth (along subject z, held near the Subject Plane; on) and leg abduction (about
