@@ -203,9 +203,10 @@ class _OutlinePoints:
         self.tracked = fit.tracked_component[self.component]
         # row gathers by ndarray.take (fancy indexing of rows is several times slower)
         ends = model.edges.take(edge, axis=0)                           # (n, 2)
-        self.joints = model.skin.joints.take(ends, axis=0).reshape(len(edge), -1)     # (n, 2K)
+        influences = 2 * model.skin.joints.shape[1]                     # 2K (an outline out of view has n = 0)
+        self.joints = model.skin.joints.take(ends, axis=0).reshape(len(edge), influences)
         share = np.stack([1 - t, t], axis=1)[:, :, None]
-        self.coefficients = (model.weights.take(ends, axis=0) * share).reshape(len(edge), -1)
+        self.coefficients = (model.weights.take(ends, axis=0) * share).reshape(len(edge), influences)
         self.rest = np.repeat(model.rest_vertices.take(ends, axis=0), model.skin.joints.shape[1], axis=1)   # (n, 2K, 3)
         self.skinned = SkinnedPoints(model, fit.freedoms, self.joints, self.coefficients)
 
@@ -281,7 +282,8 @@ class _Linearization:
         cost = 0.0
         for r, weight in zip(residuals, self._weights):
             cost = cost + weight * _huber_cost(r, settings.robust_px)
-        self.cost = cost
+        # a pose with no outline point in the frame cannot be scored, and must lose to any that can
+        self.cost = cost if len(self.xy) else np.inf
         self.inliers = np.count_nonzero(use_m) + np.count_nonzero(use_s)
 
     def normal_equations(self):
@@ -534,6 +536,8 @@ class _FrameFit:
         limits = LimitTest(self.model, basis)
         total = np.zeros(self.freedoms.size)
         current = self.linearize(basis, world)
+        if not np.isfinite(current.cost):           # nothing of the model in the frame: no step to take
+            return current, total
         if settings.hidden_leg_deg > 0:
             inverse_var, centre = self.hidden_leg_prior(world, current, inverse_var, centre)
         cost = current.cost + 0.5 * float((inverse_var * centre ** 2).sum())
@@ -690,6 +694,8 @@ def other_labellings(model, basis, cost, mask, P, subject_frame, settings, side_
     changes nothing or a leg of the pair is pinned (the artist's pins decide its labels there,
     and the run's relabelling keeps them: otherwise the motion term, seeing the correction's
     jump, undid it)."""
+    if not np.isfinite(cost):       # a pose out of the frame: nothing to exchange it against
+        return (None,) * len(LEG_PAIRS)
     fit = _FrameFit(model, mask, P, subject_frame, settings, pins, side_on, field_)
     world = forward_kinematics(model.skeleton, basis, root=model.armature_matrix)
     options = []
@@ -754,6 +760,14 @@ def _track_one(model, previous, mask, P, subject_frame, settings, pins, field_):
             start_basis, start_world = apply_increment(model, start_basis, start_world, fit.freedoms, jump, fit.axes_at(start_world))
             prediction = prediction + jump
     best, total = fit.solve(start_basis, start_world, settings.iterations)
+    pinned = frozenset((int(p.bone), p.end) for p in pins or ())
+    if not np.isfinite(best.cost):
+        # the model is out of the frame (it followed the subject out, or the camera jumped): no
+        # hypothesis can be scored there, so the predicted pose is kept, its motion dropped and
+        # the frame flagged
+        errors, valid = best.component_errors()
+        return SilhouetteResult(best.basis.copy(), errors, 0.0, valid, dict(fit.counts), 0.0, True, (),
+                                np.zeros(fit.freedoms.size), side_on, best.cost, pinned=pinned)
     motion = prediction + total
     swapped, ambiguity, runner_up = [], 0.0, None
     if settings.swap_test:
@@ -762,7 +776,6 @@ def _track_one(model, previous, mask, P, subject_frame, settings, pins, field_):
         best, motion = turned_round(fit, best, motion)
     if settings.reach_share > 0:
         best, motion = reach_uncovered(fit, best, motion)
-    pinned = frozenset((int(p.bone), p.end) for p in pins or ())
     # a joint pinned here and not on the last frame: the artist's correction of a pose that was
     # wrong by an unknown amount, so how far the pins moved it is not motion to predict again
     # (carried on, it overshoots the next frames: docs/tracker_beyond.md, "Corrections")

@@ -125,6 +125,37 @@ def test_both_trackers_through_track_run_and_a_wrong_mask_is_flagged(gallop):
     assert min(scores["silhouette"][:2]) > 0.8
 
 
+def test_a_model_out_of_the_frame_is_flagged_and_the_run_goes_on(gallop):
+    """A frame whose projection puts the whole model outside the image (a camera solve that
+    jumps there, or a model that followed the subject out): both trackers flag it and go on.
+    The silhouette tracker failed on it (DAVIS dog-agility, one segmentation seed: a beam
+    branch that left the frame) with a reshape error; a branch out of view must not take over."""
+    from contour_mocap.core.track_run import TrackRun
+
+    model, bases, projections, masks = gallop
+    away = np.array([[1.0, 0.0, -4.0 * WIDTH], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    frame_projections = {0: projections[0], 1: projections[1], 2: away @ np.asarray(projections[2]),
+                         3: projections[3]}
+    for solver in ("paper", "silhouette"):
+        run = TrackRun(model, 0, bases[0], [1, 2, 3], masks.__getitem__, frame_projections.__getitem__, SUBJECT,
+                       solver=solver)
+        done = run.run()
+        assert [t.frame for t in done] == [1, 2, 3]
+        assert done[1].fit_score == 0.0 and 2 in run.flagged()
+        assert all(np.isfinite(t.basis).all() for t in done)
+        run.relabel()
+    # a beam branch out of view is tracked alongside without taking over
+    state = silhouette_tracker.track_frame(model, silhouette_tracker.start_tracking(
+        model, bases[0], masks[0], projections[0], SUBJECT), masks[1], projections[1], SUBJECT).state
+    result = silhouette_tracker.track_frame(model, state, masks[2], frame_projections[2], SUBJECT)
+    assert result.flagged and not np.isfinite(result.cost) and not result.velocity.any()
+    assert result.alternatives == (None,) * len(silhouette_tracker.LEG_PAIRS)
+    branched = silhouette_tracker.SilhouetteState(state.basis, state.velocity, state.side_on,
+                                                  (result.state, 0.0, 0.0, 0))
+    kept = silhouette_tracker.track_frame(model, branched, masks[2], projections[2], SUBJECT)
+    assert not kept.switched and kept.fit_score > 0.8
+
+
 def test_jacobian_matches_finite_differences(gallop):
     from contour_mocap.core.joint_increment import apply_increment, point_jacobian
     from contour_mocap.core.silhouette import project
