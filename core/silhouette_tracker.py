@@ -102,7 +102,7 @@ class SilhouetteTrackerSettings:
     prune_share: float = 0.25           # ... this share more than the best after these steps is dropped (0: never)
     min_confidence: float = 0.5         # frames below are flagged
     relabel_iterations: int = 2         # refit steps of each frame's other leg labellings, for the run's relabelling (0: off)
-    relabel_data_weight: float = 3.0    # the relabelling's weight on the other labelling's extra silhouette cost,
+    relabel_data_weight: float = 8.0    # the relabelling's weight on the other labelling's extra silhouette cost,
     relabel_switch_cost: float = 0.5    # ... its cost of each change of labelling,
     relabel_largest: float = 16.0       # ... and the most one frame's motion term counts (core.leg_labels)
     relabel_gait_weight: float = 1.0    # ... and its term for the fore and hind pairs' phase relation in a gait (0: off)

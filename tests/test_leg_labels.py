@@ -213,8 +213,8 @@ def test_the_husky_walk_shows_its_gait_and_keeps_its_labels():
     """On a rig's walk (evaluated by Blender, 48 frames side-on) the pairs' swings show a gait,
     and with the gait term the right labels stay where each pair's other labelling is offered
     at no extra silhouette cost. With the hind pair's labels exchanged over a swing where the
-    silhouette prefers them so (the right labelling offered back at twice the extra cost of the
-    frames around), each pair alone keeps them and the gait takes them back."""
+    silhouette prefers them so (the right labelling offered back at twice the extra data energy
+    of the frames around), each pair alone keeps them and the gait takes them back."""
     model, truth, projections, _ = side_clip(data_path("quaternius_animated_animals", "Husky.glb"), "Walk", 48,
                                              WIDTH, HEIGHT)
     settings = silhouette_tracker.SilhouetteTrackerSettings()
@@ -246,8 +246,9 @@ def test_the_husky_walk_shows_its_gait_and_keeps_its_labels():
     tracked = truth.copy()
     for f in range(start, stop):
         tracked[f] = exchanged_pose(truth[f], pairs[1])
-    extra = np.ones((len(truth), 2))
-    extra[start:stop, 1] = 2.0
+    # offered at an extra data energy of 3 a frame, 6 over the stretch
+    extra = np.full((len(truth), 2), 3.0 / settings.relabel_data_weight)
+    extra[start:stop, 1] *= 2.0
     before = hind_errors(model, tracked[1:], truth[1:], projections[1:])
     assert not relabel(tracked, extra, 0.0)[1].any()
     bases, changed = relabel(tracked, extra, settings.relabel_gait_weight)
