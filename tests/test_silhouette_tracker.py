@@ -143,7 +143,7 @@ def test_a_model_out_of_the_frame_is_flagged_and_the_run_goes_on(gallop):
         assert [t.frame for t in done] == [1, 2, 3]
         assert done[1].fit_score == 0.0 and 2 in run.flagged()
         assert all(np.isfinite(t.basis).all() for t in done)
-        run.relabel()
+        run.relabel()           # reads the frame out of view as offering no other labelling
     # a beam branch out of view is tracked alongside without taking over
     state = silhouette_tracker.track_frame(model, silhouette_tracker.start_tracking(
         model, bases[0], masks[0], projections[0], SUBJECT), masks[1], projections[1], SUBJECT).state
@@ -153,7 +153,8 @@ def test_a_model_out_of_the_frame_is_flagged_and_the_run_goes_on(gallop):
     branched = silhouette_tracker.SilhouetteState(state.basis, state.velocity, state.side_on,
                                                   (result.state, 0.0, 0.0, 0))
     kept = silhouette_tracker.track_frame(model, branched, masks[2], projections[2], SUBJECT)
-    assert not kept.switched and kept.fit_score > 0.8
+    print("frame 2 with the branch out of view: IoU", kept.fit_score)
+    assert not kept.switched and kept.fit_score > 0.8      # measured 0.885
 
 
 def test_jacobian_matches_finite_differences(gallop):
