@@ -239,8 +239,6 @@ def relabelled(model, start_basis, start_P, bases, alternatives, projections, pa
     if coarse:
         by_angles = labelling_series(model, start_world, start_P, worlds, built["by_angles"], projections, pairs)
         series.update({p: by_angles[p] for p in coarse})
-    read = [None if image is None else tuple(angles[p] if p in coarse else image[p] for p in range(len(image)))
-            for image, angles in zip(built["in_image"], built["by_angles"])]
     weights = data_weight, switch_cost, largest
     chosen = {p: choose_labellings(*series[p], *weights) for p in series}
     if gait_weight > 0 and len(series) == 2:
@@ -251,6 +249,7 @@ def relabelled(model, start_basis, start_P, bases, alternatives, projections, pa
         chosen = with_gait(series, np.array(headings), chosen, weights, gait_weight)
     for p, pick in chosen.items():
         bones = np.isin(model.components, pairs[p])
+        read = built["by_angles" if p in coarse else "in_image"]
         for t in np.flatnonzero(pick[1:]):
             bases[t][bones] = read[t][p][0][bones]
         changed |= pick[1:]
