@@ -14,6 +14,7 @@ action evaluated by Blender, its silhouettes drawn by the core rasterizer.
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -168,6 +169,13 @@ def compare(dataset_dir, frames=None, trackers=("paper", "silhouette"), override
     return rows
 
 
+def _cpu_seconds():
+    """CPU time of this process and of its ended children: the tracker's second process
+    (core.second_process) ends with its run, so a run's CPU time counts both."""
+    times = os.times()
+    return times.user + times.system + times.children_user + times.children_system
+
+
 def _compare_from(dataset, start, frames, trackers, overrides):
     reference = dataset.meta["reference"]
     count = min(len(dataset), start + frames if frames else len(dataset))
@@ -180,7 +188,7 @@ def _compare_from(dataset, start, frames, trackers, overrides):
     rows = {}
     for name in trackers:
         settings = tracker_settings(name, overrides or {})
-        began, began_cpu = time.perf_counter(), time.process_time()
+        began, began_cpu = time.perf_counter(), _cpu_seconds()
         # as the operators drive it: frame by frame, then the run's leg relabelling
         run = TrackRun(model, start, bases[start], order[1:], mask_of, lambda f: cameras[f].projection, subject,
                        solver=name, settings=settings)
@@ -188,7 +196,7 @@ def _compare_from(dataset, start, frames, trackers, overrides):
         run.relabel()
         tracked = [t.basis for t in run.done]
         flagged = sum(t.doubtful for t in run.done)
-        seconds, cpu = time.perf_counter() - began, time.process_time() - began_cpu
+        seconds, cpu = time.perf_counter() - began, _cpu_seconds() - began_cpu
         rows[name] = {**score(model, dataset, tracked, order[1:]), "fps": len(tracked) / seconds,
                       "cpu_fps": len(tracked) / cpu,
                       "frames": len(tracked), "flagged": flagged}

@@ -656,24 +656,41 @@ def start_tracking(model, basis, mask, P, subject_frame, settings=SilhouetteTrac
 
 
 def track_frame(model, previous, mask, P, subject_frame, settings=SilhouetteTrackerSettings(), boxes=None,
-                pins=None):
+                pins=None, helper=None):
     """One frame: predict from the last frame's motion, fit, test leg swaps, score.
 
     model: TrackerModel; previous: the state of frame f-1 (a SilhouetteState; the paper tracker's
     state is accepted too and predicts no motion); mask: (H, W) bool; P: 3x4 or FrameCamera;
     subject_frame: 4x4 or SubjectFrame; boxes: unused (the fit needs no artist selections);
-    pins: core.fit.Pin records, bone ends the artist placed at pixels on this frame (soft).
+    pins: core.fit.Pin records, bone ends the artist placed at pixels on this frame (soft);
+    helper: a core.second_process.SecondProcess holding `model`, or None. With one, the beam's
+    branch track runs there while this frame is fitted here, and the other labellings after it
+    (the result's `alternatives` is then a second_process.Pending: the next frame does not
+    wait for them).
     """
     settings = _own(settings)
     field_ = subject_field(mask, settings.scale, settings.outline_step)
+    beam = getattr(previous, "beam", None) if settings.beam_frames > 0 else None
+    branch = None
+    if beam is not None and helper is not None:
+        branch = helper.submit(_track_one, model, beam[0], mask, P, subject_frame, _branch_settings(settings), pins,
+                               None, urgent=True)
     result = _track_one(model, previous, mask, P, subject_frame, settings, pins, field_)
     if settings.beam_frames > 0:
-        result = _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_)
+        result = _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_, branch)
     if settings.relabel_iterations > 0:
         side_on = result.side_on if settings.turn_with_body else None
-        result.alternatives = other_labellings(model, result.basis, result.cost, mask, P, subject_frame, settings,
-                                               side_on, pins, field_)
+        arguments = model, result.basis, result.cost, mask, P, subject_frame, settings, side_on, pins
+        result.alternatives = (other_labellings(*arguments, field_) if helper is None
+                               else helper.submit(other_labellings, *arguments, None))
     return result
+
+
+def uses_second_process(settings):
+    """Whether `track_frame` has work for a second process under these settings (the beam's
+    branch tracks, the other labellings)."""
+    settings = _own(settings)
+    return settings.beam_frames > 0 or settings.relabel_iterations > 0
 
 
 class OtherLabelling(NamedTuple):
@@ -713,18 +730,24 @@ def other_labellings(model, basis, cost, mask, P, subject_frame, settings, side_
     return tuple(options)
 
 
-def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_):
+def _branch_settings(settings):
+    """The beam's branch track: no swap tests and no branch of its own."""
+    return replace(settings, beam_frames=0, swap_test=False)
+
+
+def _beam_step(model, previous, result, mask, P, subject_frame, settings, pins, field_, branch=None):
     """A two-hypothesis beam over leg labellings. Where legs cross, one frame's silhouette barely
     tells the labellings apart, and the swap test commits to one; over the next frames, each
     labelling tracked with its own motion, the wrong one fits worse. So the runner-up of a close
     swap test is tracked alongside (without swap tests of its own) for up to `beam_frames`
     frames, and takes over when its data cost summed since the branch is `swap_margin` lower
-    than this track's. Frames already returned keep their poses."""
+    than this track's. Frames already returned keep their poses. branch: the branch's frame
+    tracked in the second process (a Pending), or None to track it here."""
     beam = getattr(previous, "beam", None)
     if beam is not None:
         other_state, other_sum, own_sum, age = beam
-        alone = replace(settings, beam_frames=0, swap_test=False)
-        other = _track_one(model, other_state, mask, P, subject_frame, alone, pins, field_)
+        other = (_track_one(model, other_state, mask, P, subject_frame, _branch_settings(settings), pins, field_)
+                 if branch is None else branch.value())
         other_sum, own_sum, age = other_sum + other.cost, own_sum + result.cost, age + 1
         result.counts["beam_frames"] = 1
         if other_sum < own_sum * (1 - settings.swap_margin):

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import leg_labels, paper_tracker, silhouette_tracker
+from . import leg_labels, paper_tracker, second_process, silhouette_tracker
 from .errors import InputError
 from .fit import silhouette_of
 from .metrics import silhouette_iou
@@ -33,7 +33,7 @@ class TrackedFrame:
     fit_score: float       # silhouette IoU of the model against the mask
     components_valid: np.ndarray
     doubtful: bool = False   # the tracker's own low-confidence flag, where it has one
-    alternatives: tuple = None  # the leg pairs' other labellings (silhouette tracker), until relabel()
+    alternatives: object = None  # the leg pairs' other labellings (silhouette tracker; or a second_process.Pending), until relabel()
 
 
 @dataclass
@@ -54,6 +54,7 @@ class TrackRun:
     settings: object = None        # the solver's settings; None takes its defaults
     poor_fit: float = 0.6          # frames whose silhouette IoU is below this are flagged
     pins_of: object = None         # frame -> core.fit.Pin list: bone ends the artist placed (trackers taking pins)
+    two_cores: bool = True         # part of each frame's work on a second process (core.second_process), where there is a second core
     _state: object = field(default=None, repr=False)
     _done: list = field(default_factory=list, repr=False)
     core_seconds: float = 0.0      # time spent inside the tracker itself (the rest is I/O and Blender)
@@ -65,6 +66,11 @@ class TrackRun:
         self._tracker = SOLVERS[self.solver]
         self._options = {} if self.settings is None else {"settings": self.settings}
         self._takes_pins = "pins" in inspect.signature(self._tracker.track_frame).parameters
+        # started now, so that its imports overlap the caller's preparation and the first fit
+        uses = getattr(self._tracker, "uses_second_process", None)
+        helps = self.two_cores and uses is not None and uses(self.settings) and len(self.frames) > 0
+        self._starting = second_process.start(self.model) if helps else None
+        self._helper = None
 
     def __len__(self):
         return len(self.frames)
@@ -72,6 +78,11 @@ class TrackRun:
     @property
     def done(self):
         return self._done
+
+    @property
+    def helper(self):
+        """The second process this run's frames use (core.second_process), or None."""
+        return self._helper
 
     @property
     def finished(self):
@@ -86,6 +97,8 @@ class TrackRun:
             starting = time.perf_counter()
             self._state = self._tracker.start_tracking(self.model, self.start_basis, mask, P, self.subject_frame,
                                                        **self._options)
+            if self._starting is not None:
+                self._helper = self._starting.ready()
             self.core_seconds += time.perf_counter() - starting
         frame = self.frames[len(self._done)]
         mask, P = self._mask(frame), self.projection_of(frame)
@@ -93,7 +106,16 @@ class TrackRun:
         options = dict(self._options)
         if self.pins_of is not None and self._takes_pins:
             options["pins"] = self.pins_of(frame)
-        result = self._tracker.track_frame(self.model, self._state, mask, P, self.subject_frame, **options)
+        if self._helper is not None:
+            options["helper"] = self._helper
+        try:
+            result = self._tracker.track_frame(self.model, self._state, mask, P, self.subject_frame, **options)
+        except second_process.SecondProcessError:
+            # the second process failed or stopped: this frame and the rest are tracked here (an
+            # error of the tracker itself is raised again, here, with its own type)
+            self.close()
+            options.pop("helper")
+            result = self._tracker.track_frame(self.model, self._state, mask, P, self.subject_frame, **options)
         self.core_seconds += time.perf_counter() - tracking
         self._state = result.state
         tracked = TrackedFrame(frame, result.basis, float(result.fit_score), result.component_valid,
@@ -115,12 +137,15 @@ class TrackRun:
         """Each leg pair's labelling decided over the finished frames (core.leg_labels), where
         the tracker offered other labellings on every one; the changed frames' poses and fit
         scores (silhouette IoU at full size) are replaced. Once per run: the other labellings
-        are dropped. Returns the changed frames."""
+        are dropped, and the second process ends. Returns the changed frames."""
         done = self._done
         offered = bool(done) and all(t.alternatives is not None for t in done)
-        alternatives = [t.alternatives for t in done]
-        for t in done:
-            t.alternatives = None
+        try:
+            alternatives = [second_process.resolved(t.alternatives) for t in done]
+        finally:
+            self.close()
+            for t in done:
+                t.alternatives = None
         if not offered:
             return []
         settings = self.settings if self.settings is not None else silhouette_tracker.SilhouetteTrackerSettings()
@@ -137,6 +162,13 @@ class TrackRun:
         for k, score in scores.items():      # only once everything is known: a failure above changes nothing
             done[k].basis, done[k].fit_score = bases[k], score
         return [done[k].frame for k in scores]
+
+    def close(self):
+        """End the second process, if the run has one (relabel() does; a run left unrelabelled
+        ends it when it is collected, or at exit)."""
+        if self._starting is not None:
+            self._starting.close()
+            self._starting = self._helper = None
 
     def flagged(self):
         """Frames whose fit is poor or where a leg lost its contour: where the artist should look."""

@@ -220,6 +220,8 @@ class _TrackingOperator:
             relabelled = [f for run in runs for f in run.relabel()]
         except Exception as failure:  # the tracked poses stand as they are
             relabel_error = failure
+        for run in self._finished_runs + self._runs_left:     # their second processes end here
+            run.close()
         done = [t for run in runs for t in run.done]
         capture = self._capture
         if done:

@@ -1,7 +1,7 @@
 """The installable zip: Blender's validator accepts the manifest, `tools/build_package.py` builds a
 zip holding the package and this machine's OpenCV wheel (no numpy, no dev files), and a fresh
-Blender session installs it from disk as an extension, enables it, runs its ASF import
-operator on a CMU skeleton and uninstalls it.
+Blender session installs it from disk as an extension, enables it, starts the tracker's second
+process from the installed copy, runs its ASF import operator on a CMU skeleton and uninstalls it.
 
 The install runs in a separate bpy process with its own BLENDER_USER_RESOURCES, so it neither
 touches the machine's Blender settings nor clashes with the linked `contour_mocap` other tests use.
@@ -133,6 +133,14 @@ square[5:15, 5:15] = 255
 contours, _ = cv2.findContours(square, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
 facts["contour_area"] = float(cv2.contourArea(contours[0]))
 
+# the tracker's second process loads the installed copy under its extension name
+second_process = importlib.import_module(module_name + ".core.second_process")
+rotations = importlib.import_module(module_name + ".core.rotations")
+helper = second_process.start().ready()
+facts["second_process"] = [second_process.PACKAGE, helper.submit(rotations.euler_to_matrix, [[0.0, 0.0, 1.0]], "XYZ")
+                           .value().round(3).tolist()]
+helper.close()
+
 facts["import_asf"] = sorted(bpy.ops.contour_mocap.import_asf(filepath=sys.argv[2]))
 facts["operator_module"] = bpy.types.CONTOUR_MOCAP_OT_import_asf.__module__
 armatures = [obj for obj in bpy.data.objects if obj.type == "ARMATURE"]
@@ -181,6 +189,10 @@ def test_zip_installs_as_an_extension_its_operator_and_bundled_opencv_run(host_z
     assert Path(facts["package_file"]).resolve() == (installed / "__init__.py").resolve()
     assert "bl_ext.user_default.contour_mocap.registration" in facts["submodules"]
     assert not facts["linked_package_imported"], "the installed copy must be self-contained"
+
+    # The tracker's second process runs the installed copy's functions under Blender's name.
+    assert facts["second_process"] == ["bl_ext.user_default.contour_mocap",
+                                       [[[0.54, -0.841, 0.0], [0.841, 0.54, 0.0], [0.0, 0.0, 1.0]]]]
 
     # The installed extension's own operator runs: the CMU skeleton becomes one armature.
     assert facts["import_asf"] == ["FINISHED"]
