@@ -220,7 +220,9 @@ class Starting:
 
     def __init__(self, kept):
         self._process, self._arrivals = None, []
-        if (os.cpu_count() or 1) < 2:
+        # one core: nothing to run alongside; an interpreter that is not Python's (a Blender
+        # built on the system's Python may report its own binary) cannot run the loop
+        if (os.cpu_count() or 1) < 2 or not os.path.basename(sys.executable or "").lower().startswith("python"):
             return
         try:
             self._process = SecondProcess()

@@ -1,7 +1,8 @@
 """The tracker's second process (core.second_process): a run on two cores tracks the Husky's
 Gallop (evaluated by Blender, silhouettes drawn by the core rasterizer) as a run on one does,
-its beam branches and other labellings computed there; a failing call names its error; a run
-whose second process dies goes on alone; one nobody holds ends; and the package loads there
+its beam branches and other labellings computed there; a run whose second process cannot start
+tracks on one; a failing call names its error; a run whose second process dies goes on alone;
+one nobody holds ends; and the package loads there
 under Blender's extension name (tests/test_packaging.py runs that from the installed zip)."""
 
 import gc
@@ -68,6 +69,13 @@ def test_a_run_whose_second_process_dies_goes_on_alone(gallop):
     with pytest.raises(second_process.SecondProcessError, match="stopped"):
         run.relabel()
     assert all(np.array_equal(t.basis, basis) for t, basis in zip(run.done, tracked))
+
+
+def test_a_second_process_that_cannot_start_leaves_the_run_on_one(gallop, monkeypatch, tmp_path):
+    monkeypatch.setattr(second_process, "ROOT", str(tmp_path))     # no package there: its start fails
+    run = run_on(gallop, True)
+    assert run.helper is None and len(run.done) == FRAMES
+    assert run.relabel() == run_on(gallop, False).relabel()
 
 
 def test_a_failing_call_names_its_error_and_the_process_goes_on():
