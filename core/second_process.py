@@ -56,14 +56,17 @@ class SecondProcessError(RuntimeError):
 
 
 def _send(stream, message):
-    pickle.dump(message, stream, protocol=pickle.HIGHEST_PROTOCOL)
+    """Pickled whole before any of it is written: a message that cannot be pickled leaves the
+    stream as it was."""
+    stream.write(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
     stream.flush()
 
 
 def serve():
-    """The second process's loop: (ticket, urgent, function, args) in, (ticket, ok, value) out;
-    urgent calls go first (the parent waits for them within the frame; the others only at the
-    run's end). Its own prints go to standard error, so they cannot break the replies."""
+    """The second process's loop: (ticket, urgent, pickled (function, args)) in, (ticket, ok,
+    value) out; urgent calls go first (the parent waits for them within the frame; the others
+    only at the run's end). Its own prints go to standard error, so they cannot break the
+    replies."""
     import queue
 
     import cv2
@@ -77,17 +80,18 @@ def serve():
     def read():
         while True:
             try:
-                ticket, urgent, function, args = pickle.load(calls)
+                ticket, urgent, call = pickle.load(calls)
             except EOFError:        # the parent closed the calls (or ended): stop, whatever is left
                 waiting.put((-1, 0, None))
                 return
-            waiting.put((0 if urgent else 1, ticket, (function, args)))
+            waiting.put((0 if urgent else 1, ticket, call))
 
     threading.Thread(target=read, daemon=True).start()
     kept = {}
     while (call := waiting.get())[2] is not None:
-        _, ticket, (function, args) = call
+        _, ticket, call = call
         try:
+            function, args = pickle.loads(call)     # here, so that what fails to load is this call's error
             if function is None:           # args: {key: object} to keep for later calls
                 kept.update(args)
                 value = None
@@ -183,8 +187,9 @@ class SecondProcess:
 
     def _call(self, function, args, urgent=False):
         ticket, self._next = self._next, self._next + 1
+        call = pickle.dumps((function, args), protocol=pickle.HIGHEST_PROTOCOL)    # the ticket and priority read apart
         try:
-            _send(self._calls, (ticket, urgent, function, args))
+            _send(self._calls, (ticket, urgent, call))
         except (OSError, ValueError) as error:
             raise SecondProcessError(f"the second process does not take calls any more ({error})") from None
         return Pending(self, ticket)
