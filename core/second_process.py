@@ -11,8 +11,8 @@ vector loops start on other memory alignments (1e-14 on a pose).
 The process is the running Python's own interpreter (`sys.executable`: Blender's bundled one
 inside Blender) with this package loaded by path under its own name, so the functions and
 objects pickled on one side resolve on the other. Calls go over its standard input and replies
-come back over its standard output, each pickled; a thread on each side reads as they come, so
-neither side waits on a full pipe. The process ends when its input closes: `close()`, or the
+come back over its standard output, each pickled; threads on both sides read and write them as
+they come, so neither side waits on a full pipe. The process ends when its input closes: `close()`, or the
 parent's exit.
 """
 
@@ -20,6 +20,7 @@ import collections
 import json
 import os
 import pickle
+import queue
 import subprocess
 import sys
 import threading
@@ -67,8 +68,6 @@ def serve():
     value) out; urgent calls go first (the parent waits for them within the frame; the others
     only at the run's end). Its own prints go to standard error, so they cannot break the
     replies."""
-    import queue
-
     import cv2
 
     cv2.setNumThreads(1)        # the other core is the parent's
@@ -124,11 +123,26 @@ def resolved(value):
     return value.value() if isinstance(value, Pending) else value
 
 
-def _stop(process, calls):
+def _write(stream, outbox):
+    """The parent's writer thread: what `_call` queued, in order, so that no call waits on a
+    full pipe (the model's, sent while the process still imports). None closes the stream."""
+    while (data := outbox.get()) is not None:
+        try:
+            stream.write(data)
+            stream.flush()
+        except (OSError, ValueError):       # the process ended: its reader reports it
+            break
     try:
-        calls.close()
+        stream.close()
+    except OSError:
+        pass
+
+
+def _stop(process, outbox):
+    outbox.put(None)
+    try:
         process.wait(timeout=5)
-    except (OSError, ValueError, subprocess.TimeoutExpired):
+    except subprocess.TimeoutExpired:
         process.kill()
 
 
@@ -179,19 +193,20 @@ class SecondProcess:
         self._process = subprocess.Popen(
             [sys.executable, "-c", _BOOT, json.dumps([list(sys.path), PACKAGE, ROOT])],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=environment, creationflags=flags)
-        self._calls = self._process.stdin
+        self._outbox = queue.Queue()
         self._replies, self._kept, self._next = _Replies(), {}, 0
         self.submitted = collections.Counter()     # calls sent, by function name
+        # neither thread holds self, so a process nobody holds is collected and ended
         threading.Thread(target=self._replies.read, args=(self._process.stdout, self._process), daemon=True).start()
-        self._finalizer = weakref.finalize(self, _stop, self._process, self._calls)
+        threading.Thread(target=_write, args=(self._process.stdin, self._outbox), daemon=True).start()
+        self._finalizer = weakref.finalize(self, _stop, self._process, self._outbox)
 
     def _call(self, function, args, urgent=False):
+        if not self._finalizer.alive or self._replies.ended is not None:
+            raise SecondProcessError("the second process does not take calls any more (it was closed or it stopped)")
         ticket, self._next = self._next, self._next + 1
         call = pickle.dumps((function, args), protocol=pickle.HIGHEST_PROTOCOL)    # the ticket and priority read apart
-        try:
-            _send(self._calls, (ticket, urgent, call))
-        except (OSError, ValueError) as error:
-            raise SecondProcessError(f"the second process does not take calls any more ({error})") from None
+        self._outbox.put(pickle.dumps((ticket, urgent, call), protocol=pickle.HIGHEST_PROTOCOL))
         return Pending(self, ticket)
 
     def keep(self, obj):

@@ -97,9 +97,12 @@ class TrackRun:
             starting = time.perf_counter()
             self._state = self._tracker.start_tracking(self.model, self.start_basis, mask, P, self.subject_frame,
                                                        **self._options)
-            if self._starting is not None:
-                self._helper = self._starting.ready()
             self.core_seconds += time.perf_counter() - starting
+        if self._starting is not None and self._helper is None and self._done:
+            # from the second frame on: the first is tracked here while the process starts
+            self._helper = self._starting.ready()
+            if self._helper is None:        # it could not start: the run goes on here
+                self._starting = None
         frame = self.frames[len(self._done)]
         mask, P = self._mask(frame), self.projection_of(frame)
         tracking = time.perf_counter()

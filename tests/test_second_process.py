@@ -43,9 +43,10 @@ def test_a_run_on_two_cores_tracks_as_on_one(gallop):
     one, two = run_on(gallop, False), run_on(gallop, True)
     assert one.helper is None
     assert two.helper is not None
-    # the gallop opens beam branches: their frames and every frame's other labellings ran there
+    # the gallop opens beam branches: their frames and the other labellings of every frame but
+    # the first (tracked while the process starts) ran there
     assert two.helper.submitted["_track_one"] > 0
-    assert two.helper.submitted["other_labellings"] == FRAMES
+    assert two.helper.submitted["other_labellings"] == FRAMES - 1
     for a, b in zip(one.done, two.done):
         # the same functions on the same inputs: equal up to rounding (numpy's vector loops
         # start on other memory alignments there)
