@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import leg_labels, paper_tracker, second_process, silhouette_tracker
+from .blas_threads import one_blas_thread
 from .errors import InputError
 from .fit import silhouette_of
 from .metrics import silhouette_iou
@@ -89,7 +90,12 @@ class TrackRun:
         return len(self._done) == len(self.frames)
 
     def step(self):
-        """Track the next frame; returns its TrackedFrame."""
+        """Track the next frame; returns its TrackedFrame. numpy's BLAS runs on one thread
+        meanwhile (core.blas_threads: the tracker's products are too small to gain from more)."""
+        with one_blas_thread():
+            return self._step()
+
+    def _step(self):
         if self.finished:
             raise InputError("the track run has no frames left")
         if self._state is None:

@@ -2,8 +2,9 @@
 Gallop (evaluated by Blender, silhouettes drawn by the core rasterizer) as a run on one does,
 its beam branches and other labellings computed there; a run whose second process cannot start
 tracks on one; a failing call names its error; a run whose second process dies goes on alone;
-one nobody holds ends; and the package loads there
-under Blender's extension name (tests/test_packaging.py runs that from the installed zip)."""
+one nobody holds ends; the package loads there under Blender's extension name
+(tests/test_packaging.py runs that from the installed zip); and numpy's BLAS runs on one thread
+while a run steps (core.blas_threads)."""
 
 import gc
 import subprocess
@@ -14,7 +15,7 @@ import pytest
 
 from contour_mocap.bench.tracker_compare import QUATERNIUS_SUBJECT as SUBJECT
 from contour_mocap.bench.tracker_compare import side_clip
-from contour_mocap.core import second_process
+from contour_mocap.core import blas_threads, second_process
 from contour_mocap.core.rotations import euler_to_matrix
 from contour_mocap.core.track_run import TrackRun
 
@@ -127,3 +128,21 @@ def test_the_second_process_loads_the_package_under_the_extensions_name():
     name, matrix = result.stdout.split(" ", 1)
     assert name == "bl_ext.user_default.contour_mocap"
     assert matrix.strip() == str(euler_to_matrix(np.array([[0.0, 0.0, 1.0]]), "XYZ").round(3).tolist())
+
+
+def test_numpy_blas_runs_on_one_thread_within_a_step_and_gets_its_count_back():
+    # the pinned numpy wheel brings OpenBLAS: its count is found and set through the library
+    counts = blas_threads.controls()
+    assert counts, "numpy's OpenBLAS was not found beside numpy"
+    before = [get_count() for _, get_count in counts]
+    try:
+        for set_count, _ in counts:       # two, whatever the environment asked for
+            set_count(2)
+        with pytest.raises(ZeroDivisionError):
+            with blas_threads.one_blas_thread():
+                assert [get_count() for _, get_count in counts] == [1] * len(counts)
+                1 / 0
+        assert [get_count() for _, get_count in counts] == [2] * len(counts)
+    finally:
+        for (set_count, _), count in zip(counts, before):
+            set_count(count)
