@@ -109,13 +109,18 @@ class Kept:
 
 
 class Pending:
-    """A call's reply to come; `value()` waits for it."""
+    """A call's reply to come; `value()` waits for it (and keeps it: asked again, it answers
+    the same)."""
+
+    _UNSET = object()
 
     def __init__(self, process, ticket):
-        self._process, self._ticket = process, ticket
+        self._process, self._ticket, self._value = process, ticket, Pending._UNSET
 
     def value(self):
-        return self._process.reply(self._ticket)
+        if self._value is Pending._UNSET:
+            self._value = self._process.reply(self._ticket)
+        return self._value
 
 
 def resolved(value):

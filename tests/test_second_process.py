@@ -86,7 +86,9 @@ def test_a_failing_call_names_its_error_and_the_process_goes_on():
         with pytest.raises(second_process.SecondProcessError, match="LinAlgError: Singular matrix"):
             process.submit(np.linalg.inv, np.zeros((3, 3))).value()
         angles = np.array([[0.1, -0.2, 0.3]])
-        assert np.array_equal(process.submit(euler_to_matrix, angles, "XYZ").value(), euler_to_matrix(angles, "XYZ"))
+        pending = process.submit(euler_to_matrix, angles, "XYZ")
+        assert np.array_equal(pending.value(), euler_to_matrix(angles, "XYZ"))
+        assert pending.value() is pending.value()       # asked again, the same reply (not a wait)
     finally:
         process.close()
     with pytest.raises(second_process.SecondProcessError, match="does not take calls"):
