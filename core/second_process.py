@@ -12,8 +12,8 @@ The process is the running Python's own interpreter (`sys.executable`: Blender's
 inside Blender) with this package loaded by path under its own name, so the functions and
 objects pickled on one side resolve on the other. Calls go over its standard input and replies
 come back over its standard output, each pickled; threads on both sides read and write them as
-they come, so neither side waits on a full pipe. The process ends when its input closes: `close()`, or the
-parent's exit.
+they come, so neither side waits on a full pipe. The process ends when its input closes:
+`close()`, or the parent's exit.
 """
 
 import collections

@@ -34,7 +34,8 @@ class TrackedFrame:
     fit_score: float       # silhouette IoU of the model against the mask
     components_valid: np.ndarray
     doubtful: bool = False   # the tracker's own low-confidence flag, where it has one
-    alternatives: object = None  # the leg pairs' other labellings (silhouette tracker; or a second_process.Pending), until relabel()
+    # the leg pairs' other labellings (silhouette tracker; a second_process.Pending while there), until relabel()
+    alternatives: object = None
 
 
 @dataclass
@@ -55,7 +56,7 @@ class TrackRun:
     settings: object = None        # the solver's settings; None takes its defaults
     poor_fit: float = 0.6          # frames whose silhouette IoU is below this are flagged
     pins_of: object = None         # frame -> core.fit.Pin list: bone ends the artist placed (trackers taking pins)
-    two_cores: bool = True         # part of each frame's work on a second process (core.second_process), where there is a second core
+    two_cores: bool = True         # part of each frame's work on a second process (core.second_process)
     _state: object = field(default=None, repr=False)
     _done: list = field(default_factory=list, repr=False)
     core_seconds: float = 0.0      # time spent inside the tracker itself (the rest is I/O and Blender)
