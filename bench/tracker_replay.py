@@ -19,6 +19,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import dataclasses
 import importlib
+import inspect
 import json
 import pickle
 import sys
@@ -40,13 +41,15 @@ def record(dataset, out):
     calls, model = [], None
     original = silhouette_tracker.track_frame
 
-    def recording(tracked, previous, mask, P, subject_frame, settings=silhouette_tracker.SilhouetteTrackerSettings(),
-                  boxes=None, pins=None):
+    def recording(*args, **kwargs):
+        # bound against the tracker's own signature, so a parameter added there passes through
         nonlocal model
-        result = original(tracked, previous, mask, P, subject_frame, settings, boxes, pins)
-        model = tracked
-        calls.append({"previous": previous, "mask": mask, "P": P, "subject_frame": subject_frame,
-                      "settings": settings, "pins": pins, "basis": result.basis})
+        call = inspect.signature(original).bind(*args, **kwargs)
+        call.apply_defaults()
+        result = original(*args, **kwargs)
+        model = call.arguments["model"]
+        calls.append({name: call.arguments[name] for name in ("previous", "mask", "P", "subject_frame", "settings",
+                                                                "pins")} | {"basis": result.basis})
         return result
 
     import contour_mocap
