@@ -36,35 +36,42 @@ from .datasets.joint_targets import joint_targets
 from .run import DEFAULT_CACHE, DEFAULT_DATA_ROOT, resolved_reference
 
 
-def record(dataset, out):
-    """Run the pipeline on `dataset` with the silhouette tracker and pickle its calls to `out`."""
-    calls, model = [], None
-    original = silhouette_tracker.track_frame
+def recorder(track_frame, calls):
+    """`track_frame` wrapped to append each call's inputs and returned pose to `calls`. The
+    arguments are bound against its own signature, so a parameter added there (the second
+    process's `helper`) passes through."""
+    signature = inspect.signature(track_frame)
 
     def recording(*args, **kwargs):
-        # bound against the tracker's own signature, so a parameter added there passes through
-        nonlocal model
-        call = inspect.signature(original).bind(*args, **kwargs)
+        call = signature.bind(*args, **kwargs)
         call.apply_defaults()
-        result = original(*args, **kwargs)
-        model = call.arguments["model"]
-        calls.append({name: call.arguments[name] for name in ("previous", "mask", "P", "subject_frame", "settings",
-                                                                "pins")} | {"basis": result.basis})
+        result = track_frame(*args, **kwargs)
+        calls.append({name: call.arguments[name] for name in ("model", "previous", "mask", "P", "subject_frame",
+                                                                "settings", "pins")} | {"basis": result.basis})
         return result
+    return recording
+
+
+def record(dataset, out):
+    """Run the pipeline on `dataset` with the silhouette tracker and pickle its calls to `out`."""
+    calls = []
+    original = silhouette_tracker.track_frame
 
     import contour_mocap
     contour_mocap.register()
     built = datasets.build(dataset, DEFAULT_CACHE, DEFAULT_DATA_ROOT, None)
     reference = resolved_reference(built, None, DEFAULT_DATA_ROOT)
     options = {"joint_targets": joint_targets(built, reference), "solver": "silhouette"}
-    silhouette_tracker.track_frame = recording
+    silhouette_tracker.track_frame = recorder(original, calls)
     try:
         pipeline.run(built.root, reference, options)
     finally:
         silhouette_tracker.track_frame = original
+    model = calls[-1]["model"] if calls else None     # one model for the whole run
+    recorded = [{key: value for key, value in call.items() if key != "model"} for call in calls]
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "wb") as file:
-        pickle.dump({"dataset": dataset, "model": model, "calls": calls}, file)
+        pickle.dump({"dataset": dataset, "model": model, "calls": recorded}, file)
     return {"dataset": dataset, "calls": len(calls), "out": str(out)}
 
 

@@ -2,6 +2,8 @@
 Husky's Gallop (fast legs) evaluated by Blender, its silhouettes drawn by the core rasterizer,
 filmed side-on at 320x180 to keep the paper's tracker (seconds per frame) affordable."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -679,3 +681,29 @@ def test_limit_test_reads_every_rotation_order_as_its_own():
         free = skeleton.free_axes[bone]
         assert np.allclose(after[free], angles[bone][free] + 0.1, atol=1e-12)
         assert np.allclose(after[~free], angles[bone][~free], atol=1e-12)
+
+
+def test_the_replay_recorder_takes_a_two_process_run_and_replays_it(gallop):
+    """bench.tracker_replay's recorder wraps track_frame as TrackRun calls it (with the second
+    process's `helper` from the second frame on), and each recorded call replays to its pose."""
+    from contour_mocap.bench.tracker_replay import recorder
+    from contour_mocap.core.track_run import TrackRun
+
+    model, bases, projections, masks = gallop
+    calls = []
+    original = silhouette_tracker.track_frame
+    silhouette_tracker.track_frame = recorder(original, calls)
+    try:
+        run = TrackRun(model, 0, bases[0], [1, 2, 3], masks.__getitem__, projections.__getitem__, SUBJECT)
+        done = run.run()
+        two_processes = run.helper is not None
+        run.close()
+    finally:
+        silhouette_tracker.track_frame = original
+    assert two_processes or os.cpu_count() < 2
+    assert len(calls) == 3 and all(call["model"] is model for call in calls)
+    for call, tracked in zip(calls, done):
+        assert np.array_equal(call["basis"], tracked.basis)
+        replayed = original(model, call["previous"], call["mask"], call["P"], call["subject_frame"],
+                            call["settings"], None, call["pins"])
+        assert np.abs(replayed.basis - call["basis"]).max() < 1e-9
