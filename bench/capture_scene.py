@@ -20,7 +20,10 @@ from mathutils import Matrix
 from contour_mocap.core.camera import blender_lens_and_shift
 from contour_mocap.core.errors import InputError
 from contour_mocap.commands.blend_session import run_operator
+from contour_mocap.core.segment_cache import MaskCache
 from contour_mocap.core.similarity import similarity_fit
+from contour_mocap.operators.segment import cache_folder
+from contour_mocap.operators.segment_bridge import clip_source
 
 from .datasets.contract import Dataset
 
@@ -121,12 +124,25 @@ def _segment(scene, clip, dataset, segment_from, segment_settings):
     return time.perf_counter() - started
 
 
+def _use_true_masks(clip, dataset):
+    """Every segmented frame's cached mask replaced by the dataset's ground truth, so that what
+    follows (fit, tracking) sees perfect masks: what the masks cost the tracker
+    (docs/tracker_beyond.md, seventeenth session)."""
+    cache = MaskCache(cache_folder(clip, clip.contour_mocap_segment))
+    cache.begin()
+    for index, name in enumerate(clip_source(clip).names):
+        if cache.has(name):
+            cache.stage(name, dataset.read_mask(index))
+    cache.commit()
+
+
 def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", segment_from=None,
-          segment_settings=None):
+          segment_settings=None, true_masks=False):
     """Build and save the capture scene, segmented from the ground-truth mask of frame
     `segment_from` (default: the initial frame) with Segment Subject's properties set from
     `segment_settings` ({name: value}, None for its own); returns (armature, segmentation
-    seconds)."""
+    seconds). With `true_masks` the segmentation's masks are then replaced by the ground truth
+    (a solved camera is still solved around the segmented ones)."""
     dataset = Dataset.open(dataset_dir)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     if not hasattr(bpy.types, "CONTOUR_MOCAP_OT_fit_initial_pose"):
@@ -160,6 +176,8 @@ def build(dataset_dir, blend_path, *, camera="known", reference="default_dog", s
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
     if seconds is None:
         seconds = _segment(scene, clip, dataset, segment_from, segment_settings)
+    if true_masks:
+        _use_true_masks(clip, dataset)
     scene.frame_set(dataset.initial_frame + 1)
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path))
     return armature, seconds

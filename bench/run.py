@@ -49,6 +49,9 @@ def add_arguments(parser):
                              "how far a row's scores move by chance")
     parser.add_argument("--seg-band", type=float, default=None,
                         help="Segment Subject's Edge Band, frame px (default: the operator's own)")
+    parser.add_argument("--true-masks", action="store_true",
+                        help="fit and track on the dataset's ground-truth masks instead of the segmentation's "
+                             "(what the masks cost the tracker)")
 
 
 def default_reference(dataset):
@@ -169,12 +172,12 @@ def run(args):
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
                "data_root": str(args.data_root), "solver": args.solver,
                "motion": {"turns": args.turns, "depth": args.depth}, "seg_scale": args.seg_scale,
-               "seg_seed": args.seg_seed, "seg_band": args.seg_band}
+               "seg_seed": args.seg_seed, "seg_band": args.seg_band, "true_masks": args.true_masks}
     result = pipeline.run(dataset.root, reference, options)
     finished = time.perf_counter()
     report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "motion": options["motion"],
               "seg_scale": args.seg_scale, "seg_seed": args.seg_seed, "seg_band": args.seg_band,
-              "frames": len(result["frames"]),
+              "true_masks": args.true_masks, "frames": len(result["frames"]),
               **score(dataset, result, reference),
               "total_seconds": finished - built, "dataset_seconds": built - started,
               "peak_rss_mb": peak_rss_mb()}

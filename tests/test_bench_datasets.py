@@ -221,3 +221,26 @@ def test_davis_subject_frame_faces_the_way_the_dog_does(tmp_path):
     assert right.axes[:, 0] @ [1.0, 0.0, 0.0] > 0.99
     assert left.axes[:, 0] @ [1.0, 0.0, 0.0] < -0.99
     assert np.allclose(right.axes[:, 1], [0.0, 0.0, 1.0]) and np.allclose(left.axes[:, 1], [0.0, 0.0, 1.0])
+
+
+def test_true_masks_replace_the_segmentation_in_the_capture_scene(blender, tmp_path):
+    """bench.run --true-masks: the capture scene's cached masks are the dataset's ground truth
+    on every segmented frame, so the fit and the tracker see perfect masks."""
+    from contour_mocap.bench import capture_scene, datasets
+    from contour_mocap.core.segment_cache import MaskCache
+    from contour_mocap.operators.segment import cache_folder
+    from contour_mocap.operators.segment_bridge import clip_source
+
+    dataset = datasets.build("demo", tmp_path / "footage", DATA, frames=6, size=(320, 180))
+    capture_scene.build(dataset.root, tmp_path / "scene.blend", true_masks=True)
+    clip = blender.context.scene.active_clip
+    cache = MaskCache(cache_folder(clip, clip.contour_mocap_segment))
+    names = clip_source(clip).names
+    segmented = [index for index, name in enumerate(names) if cache.has(name)]
+    assert segmented == list(range(dataset.initial_frame, len(names)))
+    for index in segmented:
+        assert np.array_equal(cache.read(names[index], (180, 320)), dataset.read_mask(index))
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert parser.parse_args(["--dataset", "demo", "--out", "x.json", "--true-masks"]).true_masks
+    assert not parser.parse_args(["--dataset", "demo", "--out", "x.json"]).true_masks
