@@ -42,9 +42,9 @@ COLUMNS = (("dataset", "dataset"), ("solver", "solver"), ("frames", "frames"),
 
 def variants(dataset):
     """(label, bench.run arguments) per row of a dataset: each tracker, then the silhouette
-    tracker without Nearer / Farther, on FINE_SEGMENTATION's clips segmented at FINE_SCALE,
-    then (real footage only: synthetic sets are tracked with the rig that was filmed) with each
-    of OTHER_MODELS as the reference."""
+    tracker without Nearer / Farther, on the ground-truth masks (what the masks cost it), on
+    FINE_SEGMENTATION's clips segmented at FINE_SCALE, then (real footage only: synthetic sets
+    are tracked with the rig that was filmed) with each of OTHER_MODELS as the reference."""
     try:
         pipeline = importlib.import_module("contour_mocap.bench.pipeline")
     except ModuleNotFoundError:
@@ -52,6 +52,7 @@ def variants(dataset):
     rows = [(solver, ["--solver", solver]) for solver in getattr(pipeline, "SOLVERS", [])]
     if "silhouette" in getattr(pipeline, "SOLVERS", []):
         rows.append(("silhouette, no depth", ["--solver", "silhouette", "--no-depth"]))
+        rows.append(("silhouette, true masks", ["--solver", "silhouette", "--true-masks"]))
         if dataset in FINE_SEGMENTATION:
             rows.append((f"silhouette, segmentation at {FINE_SCALE}", ["--solver", "silhouette",
                                                                        "--seg-scale", str(FINE_SCALE)]))

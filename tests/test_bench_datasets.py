@@ -176,6 +176,7 @@ def test_run_all_segments_the_horses_also_at_the_finer_scale():
     horse = dict(run_all.variants("gltf:Horse.glb:Walk"))
     assert horse["silhouette, segmentation at 0.5"] == ["--solver", "silhouette", "--seg-scale", "0.5"]
     assert not any("segmentation at" in label for label, _ in run_all.variants("gltf:Fox.glb:Walk"))
+    assert dict(run_all.variants("davis:dog"))["silhouette, true masks"][-1] == "--true-masks"
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(["--dataset", "gltf:Horse.glb:Walk", "--out", "x.json",
