@@ -19,8 +19,9 @@ from contour_mocap.core.fit import joints_of, silhouette_of
 from contour_mocap.core.metrics import in_plane_angles
 from contour_mocap.core.skeleton import forward_kinematics
 from contour_mocap.core.track_run import SOLVERS as TRACKERS
+from contour_mocap.operators import tracking as tracking_operator
 
-from . import capture_scene
+from . import capture_scene, setting_overrides
 from .datasets.contract import Dataset
 
 SOLVERS = list(TRACKERS)
@@ -86,7 +87,8 @@ def run(dataset_dir, reference, options):
     started = time.perf_counter()
     run_operator(bpy.ops.contour_mocap.fit_initial_pose)
     fit_seconds = time.perf_counter() - started
-    tracking_seconds = track_forward(scene, initial, count, solver, options.get("motion", {}))
+    with setting_overrides.installed(tracking_operator, "SilhouetteTrackerSettings", options.get("tracker_settings")):
+        tracking_seconds = track_forward(scene, initial, count, solver, options.get("motion", {}))
     last_run = dict(scene.get("contour_mocap_last_run", {}))
     bpy.ops.wm.save_mainfile()
     return {

@@ -20,8 +20,9 @@ import numpy as np
 
 from contour_mocap.core import metrics
 from contour_mocap.core.errors import InputError
+from contour_mocap.core.silhouette_tracker import SilhouetteTrackerSettings
 
-from . import datasets
+from . import datasets, setting_overrides
 from .datasets.joint_targets import joint_targets, rig_key, scored_joints
 
 REPO = Path(__file__).resolve().parent.parent
@@ -49,6 +50,9 @@ def add_arguments(parser):
                              "how far a row's scores move by chance")
     parser.add_argument("--seg-band", type=float, default=None,
                         help="Segment Subject's Edge Band, frame px (default: the operator's own)")
+    parser.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
+                        help="override a silhouette tracker setting for Track Forward (repeatable), e.g. "
+                             "reach_share=0.005")
     parser.add_argument("--true-masks", action="store_true",
                         help="fit and track on the dataset's ground-truth masks instead of the segmentation's "
                              "(what the masks cost the tracker)")
@@ -168,16 +172,21 @@ def run(args):
     dataset = datasets.build(args.dataset, args.cache, args.data_root, args.frames)
     built = time.perf_counter()
     reference = resolved_reference(dataset, args.reference, args.data_root)
+    unknown = setting_overrides.unknown([SilhouetteTrackerSettings], args.setting)
+    if unknown:
+        raise InputError(f"the silhouette tracker has no setting {', '.join(unknown)}")
+    settings = setting_overrides.parsed(SilhouetteTrackerSettings, args.setting)
     pipeline = load_pipeline()
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
                "data_root": str(args.data_root), "solver": args.solver,
                "motion": {"turns": args.turns, "depth": args.depth}, "seg_scale": args.seg_scale,
-               "seg_seed": args.seg_seed, "seg_band": args.seg_band, "true_masks": args.true_masks}
+               "seg_seed": args.seg_seed, "seg_band": args.seg_band, "true_masks": args.true_masks,
+               "tracker_settings": settings}
     result = pipeline.run(dataset.root, reference, options)
     finished = time.perf_counter()
     report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "motion": options["motion"],
               "seg_scale": args.seg_scale, "seg_seed": args.seg_seed, "seg_band": args.seg_band,
-              "true_masks": args.true_masks, "frames": len(result["frames"]),
+              "true_masks": args.true_masks, "tracker_settings": settings, "frames": len(result["frames"]),
               **score(dataset, result, reference),
               "total_seconds": finished - built, "dataset_seconds": built - started,
               "peak_rss_mb": peak_rss_mb()}

@@ -29,22 +29,18 @@ from contour_mocap.core.skeleton import forward_kinematics, joint_positions
 from contour_mocap.core.track_run import SOLVERS, TrackRun
 from contour_mocap.core.tracker_model import build_tracker_model
 
+from . import setting_overrides
+
 REPO = Path(__file__).resolve().parents[1]
 DATASETS = REPO / "bench_out" / "datasets"
 SETTINGS = {"paper": paper_tracker.TrackerSettings, "silhouette": silhouette_tracker.SilhouetteTrackerSettings}
 
 
 def tracker_settings(name, overrides):
-    """The tracker's settings with the `--setting` overrides that are its fields (values parsed
-    as the default's type)."""
+    """The tracker's settings with the `--setting` overrides (NAME=VALUE strings) that are its
+    fields."""
     cls = SETTINGS[name]
-    defaults = cls()
-    own = {}
-    for key, text in overrides.items():
-        if hasattr(defaults, key):
-            kind = type(getattr(defaults, key))
-            own[key] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
-    return cls(**own)
+    return cls(**setting_overrides.parsed(cls, overrides))
 
 
 def rig_clip(glb, action_name, frames=None, start=0):
@@ -187,7 +183,7 @@ def _compare_from(dataset, start, frames, trackers, overrides):
     mask_of = dict(zip(order, masks)).__getitem__
     rows = {}
     for name in trackers:
-        settings = tracker_settings(name, overrides or {})
+        settings = tracker_settings(name, overrides or ())
         began, began_cpu = time.perf_counter(), _cpu_seconds()
         # as the operators drive it: frame by frame, then the run's leg relabelling
         run = TrackRun(model, start, bases[start], order[1:], mask_of, lambda f: cameras[f].projection, subject,
@@ -216,8 +212,8 @@ def main(argv=None):
     parser.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
                         help="override a tracker setting (applied to each tracker that has it)")
     args = parser.parse_args(argv)
-    overrides = dict(item.split("=", 1) for item in args.setting)
-    unknown = [k for k in overrides if not any(hasattr(cls(), k) for cls in SETTINGS.values())]
+    overrides = args.setting
+    unknown = setting_overrides.unknown(SETTINGS.values(), overrides)
     if unknown:
         parser.error(f"no tracker has the setting(s) {', '.join(unknown)}")
     names = args.dataset or ["gltf_Husky.glb_Walk", "gltf_Fox.glb_Walk"]

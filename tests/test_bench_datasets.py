@@ -245,3 +245,32 @@ def test_true_masks_replace_the_segmentation_in_the_capture_scene(blender, tmp_p
     add_arguments(parser)
     assert parser.parse_args(["--dataset", "demo", "--out", "x.json", "--true-masks"]).true_masks
     assert not parser.parse_args(["--dataset", "demo", "--out", "x.json"]).true_masks
+
+
+def test_setting_overrides_reach_track_forward_s_settings_and_are_undone():
+    """bench.run --setting: Track Forward's settings (built by its operator from its options)
+    carry the overrides, typed as the defaults, over the options; the plain settings class comes
+    back after the run, and the settings still pickle for the tracker's second process."""
+    import pickle
+    from types import SimpleNamespace
+
+    from contour_mocap.bench import setting_overrides
+    from contour_mocap.core.errors import InputError
+    from contour_mocap.core.silhouette_tracker import SilhouetteTrackerSettings
+    from contour_mocap.operators import tracking
+
+    items = ["reach_share=0.005", "swap_test=false", "iterations=12", "root_depth=1"]
+    values = setting_overrides.parsed(SilhouetteTrackerSettings, items)
+    assert values == {"reach_share": 0.005, "swap_test": False, "iterations": 12, "root_depth": True}
+    assert setting_overrides.unknown([SilhouetteTrackerSettings], items + ["no_such=1"]) == ["no_such"]
+    with pytest.raises(InputError, match="NAME=VALUE"):
+        setting_overrides.parsed(SilhouetteTrackerSettings, ["reach_share"])
+    options = SimpleNamespace(solver="silhouette", turns=True, depth=False, leg_abduction=False, relabel_legs=False)
+    with setting_overrides.installed(tracking, "SilhouetteTrackerSettings", values):
+        settings = tracking._TrackerOptions._settings(options)
+    assert type(settings) is SilhouetteTrackerSettings
+    assert (settings.reach_share, settings.swap_test, settings.iterations) == (0.005, False, 12)
+    assert settings.root_depth and settings.root_yaw and settings.relabel_iterations == 0
+    assert pickle.loads(pickle.dumps(settings)) == settings
+    assert tracking.SilhouetteTrackerSettings is SilhouetteTrackerSettings
+    assert tracking._TrackerOptions._settings(options).reach_share == SilhouetteTrackerSettings.reach_share
