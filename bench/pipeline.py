@@ -71,7 +71,8 @@ def run(dataset_dir, reference, options):
         dataset_dir, work / "scene.blend", camera=options.get("camera", "known"), reference=reference,
         segment_from=segment_from, segment_settings={"work_scale": options.get("seg_scale"),
                                                      "seed": options.get("seg_seed"),
-                                                     "refine_band": options.get("seg_band")},
+                                                     "refine_band": options.get("seg_band"),
+                                                     "refine_cut": options.get("seg_edge_cut")},
         true_masks=bool(options.get("true_masks")))
     context = bpy.context
     scene = context.scene

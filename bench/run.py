@@ -50,6 +50,8 @@ def add_arguments(parser):
                              "how far a row's scores move by chance")
     parser.add_argument("--seg-band", type=float, default=None,
                         help="Segment Subject's Edge Band, frame px (default: the operator's own)")
+    parser.add_argument("--seg-edge-cut", choices=("filter", "graph"), default=None,
+                        help="Segment Subject's Edge Cut (default: the operator's own)")
     parser.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
                         help="override a silhouette tracker setting for Track Forward (repeatable), e.g. "
                              "reach_share=0.005")
@@ -180,13 +182,13 @@ def run(args):
     options = {"joint_targets": joint_targets(dataset, reference), "frames": args.frames,
                "data_root": str(args.data_root), "solver": args.solver,
                "motion": {"turns": args.turns, "depth": args.depth}, "seg_scale": args.seg_scale,
-               "seg_seed": args.seg_seed, "seg_band": args.seg_band, "true_masks": args.true_masks,
-               "tracker_settings": settings}
+               "seg_seed": args.seg_seed, "seg_band": args.seg_band, "seg_edge_cut": args.seg_edge_cut,
+               "true_masks": args.true_masks, "tracker_settings": settings}
     result = pipeline.run(dataset.root, reference, options)
     finished = time.perf_counter()
     report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "motion": options["motion"],
               "seg_scale": args.seg_scale, "seg_seed": args.seg_seed, "seg_band": args.seg_band,
-              "true_masks": args.true_masks, "tracker_settings": settings, "frames": len(result["frames"]),
+              "seg_edge_cut": args.seg_edge_cut, "true_masks": args.true_masks, "tracker_settings": settings, "frames": len(result["frames"]),
               **score(dataset, result, reference),
               "total_seconds": finished - built, "dataset_seconds": built - started,
               "peak_rss_mb": peak_rss_mb()}

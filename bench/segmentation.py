@@ -16,7 +16,7 @@ dataset folder (bench/datasets/contract.py, e.g. bench_out/datasets/demo) the sa
 its initial frame on, in place of the DAVIS sequences.
 
     .venv/bin/python -m bench.segmentation [--json out.json] [--sequences dog dog-agility horsejump-high]
-        [--dataset FOLDER ...] [--seeds 3] [--thin-width 1] [--work-scale 0.35] [--refine-scale 0.7]
+        [--dataset FOLDER ...] [--seeds 3] [--thin-width 1] [--work-scale 0.35] [--refine-scale 0.7] [--refine-cut graph]
 """
 
 import argparse
@@ -195,14 +195,16 @@ def main(argv=None):
     parser.add_argument("--work-scale", type=float, default=SegmentSettings().work_scale)
     parser.add_argument("--refine-scale", type=float, default=SegmentSettings().refine_scale,
                         help="scale of the edge's second cut (step 16; 0: none)")
+    parser.add_argument("--refine-cut", choices=("filter", "graph"), default=SegmentSettings().refine_cut,
+                        help="how the edge's second cut decides (step 20): a filter of the colours, or GrabCut")
     parser.add_argument("--thin-width", type=int, default=SegmentSettings().thin_width,
                         help="working px below which parts far from the body are trimmed (1: no trimming)")
     parser.add_argument("--no-plate", action="store_true", help="without the background plate (step 15)")
     parser.add_argument("--seeds", type=int, default=1,
                         help="repeat the first-mask-only run with this many seeds (mean and range)")
     args = parser.parse_args(argv)
-    settings = SegmentSettings(work_scale=args.work_scale, refine_scale=args.refine_scale, thin_width=args.thin_width,
-                               plate=not args.no_plate)
+    settings = SegmentSettings(work_scale=args.work_scale, refine_scale=args.refine_scale, refine_cut=args.refine_cut,
+                               thin_width=args.thin_width, plate=not args.no_plate)
     all_threads = cv2.getNumThreads()
     report = {"settings": settings.__dict__, "sequences": {}}
     clips = [DatasetClip(folder) for folder in args.dataset] or [DavisClip(s) for s in args.sequences]

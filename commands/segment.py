@@ -33,6 +33,9 @@ def add_arguments(parser):
                         help="fraction of the frame size each frame's edge is cut again at, close to it (0: not)")
     parser.add_argument("--refine-band", type=float, default=SegmentSettings().refine_band,
                         help="frame pixels the edge cut may move the edge either side (wider: thin legs back, slower)")
+    parser.add_argument("--refine-cut", choices=("filter", "graph"), default=SegmentSettings().refine_cut,
+                        help="how the edge cut decides: GrabCut (default; what the tracker does best on) or a "
+                             "filter of the colours (about twice as fast, closer J, tracks worse)")
     parser.add_argument("--seed", type=int, default=SegmentSettings().seed,
                         help="of the colour models' random sampling (the same seed gives the same masks)")
 
@@ -49,7 +52,7 @@ def run(args):
     if args.exclude_mask is not None:
         excluded = {args.start: read_mask(args.exclude_mask, first.shape)}
     settings = SegmentSettings(work_scale=args.work_scale, refine_scale=args.refine_scale,
-                               refine_band=args.refine_band, seed=args.seed)
+                               refine_band=args.refine_band, refine_cut=args.refine_cut, seed=args.seed)
     run_ = SegmentRun(source, MaskCache(args.out), {args.start: mask}, args.start, args.end, settings, excluded)
     while run_.step():
         pass

@@ -19,6 +19,7 @@ import numpy as np
 from .errors import InputError
 from .in_order import InOrder
 from .segment_colour import RNG_SEED, ColourModel, fit_gmm
+from .segment_edge import filtered_labels
 from .segment_flow import MaskWarper
 from .segment_plate import log_odds, standing_out
 
@@ -30,6 +31,10 @@ class SegmentSettings:
     work_scale: float = 0.35        # GrabCut and flow run at this fraction of the frame size
     refine_scale: float = 0.7       # each cut's edge cut again at this scale (`refine_edges`; off if <= work_scale)
     refine_band: float = 24.0       # ... within this many px either side of it (lower legs the coarse cut lost)
+    refine_cut: str = "graph"       # ... by "graph" (GrabCut) or "filter" (`segment_edge`: faster, J higher, tracks worse)
+    refine_radius: float = 7.0      # ... the filter smoothing its colours over this radius along the frame's edges
+    refine_hold: float = 3.0        # ... against a pull (log-odds) towards the coarse cut's side, full
+    refine_hold_px: float = 7.0     # ... this many px from the coarse edge (near it the colours decide)
     inner_radius: float = 8.0       # sure subject: the moved mask eroded by this much
     outer_radius: float = 32.0      # sure background: beyond the moved mask dilated by this much
     motion_gain: float = 3.0        # ... plus this times the subject's speed (px/frame): fast
@@ -62,6 +67,10 @@ class SegmentSettings:
             raise InputError(f"refine_scale must be within 0..1 (0: no refinement), got {self.refine_scale}")
         if self.refine_band < 2:
             raise InputError("refine_band must be at least 2 pixels")
+        if self.refine_cut not in ("filter", "graph"):
+            raise InputError(f"refine_cut must be 'filter' or 'graph', got {self.refine_cut!r}")
+        if self.refine_radius < 1 or self.refine_hold_px <= 0 or self.refine_hold < 0:
+            raise InputError("refine_radius must be at least 1 pixel, refine_hold_px positive and refine_hold not negative")
         if self.correction_inset < 0:
             raise InputError(f"correction_inset must not be negative, got {self.correction_inset}")
         if self.keep not in ("overlapping", "largest"):
@@ -110,35 +119,47 @@ def _disc(radius):
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
-def cut(image, prior, colour, settings, speed=0.0, odds=None):
-    """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool,
-    or None when GrabCut cannot run on the frame's colours.
+@dataclass
+class Trimap:
+    """A crop around the moved mask and GrabCut's labels of it (`cv2.GC_*`)."""
 
-    `speed` (full-frame px per frame) widens the band where the cut may move the edge; `odds`
-    (per pixel of `image`, or None) is extra subject evidence for the feature image (the
-    background plate's)."""
+    box: tuple               # (y0, y1, x0, x1) of the crop in the frame
+    labels: np.ndarray       # uint8: sure / probable subject and background
+    signed_distance: np.ndarray  # px to the moved mask's edge, positive inside
+
+    def sure(self, label):
+        return self.labels == label
+
+    def background_sample(self):
+        """The pixels the background's GMM is fitted on: this frame's sure background near the
+        subject (it changes as the camera moves, and the band may hold subject), or the whole
+        band's background side when that is too thin; None when there is none to learn from."""
+        sure = self.sure(cv2.GC_BGD)
+        if sure.sum() < 64:
+            sure = sure | self.sure(cv2.GC_PR_BGD)
+        return sure if sure.sum() >= 8 else None
+
+
+def trimap(image, prior, colour, settings, radius):
+    """The trimap of `image` (working scale) from the moved mask `prior` (bool), the band
+    `radius` working px wide outside it; None when every pixel would be subject, or none."""
     height, width = prior.shape
-    radius = settings.work(min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius))
     rows = np.flatnonzero(prior.any(axis=1))
     cols = np.flatnonzero(prior.any(axis=0))
     margin = radius + settings.work(settings.crop_margin)
     y0, y1 = max(rows[0] - margin, 0), min(rows[-1] + margin + 1, height)
     x0, x1 = max(cols[0] - margin, 0), min(cols[-1] + margin + 1, width)
-    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
     prior_c = prior[y0:y1, x0:x1]
     # Distances to the moved mask's edge give the trimap's rings in two O(n) passes.
     inside = cv2.distanceTransform(np.pad(prior_c, 1, constant_values=True).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
     outside = cv2.distanceTransform((~prior_c).astype(np.uint8), cv2.DIST_L2, 5)
-    inner_c = inside > settings.work(settings.inner_radius)
-    outer_c = outside <= radius
-    ratio = colour.log_ratio(crop)
-    # With both models frozen GrabCut decides the probable pixels from colour and edges alone;
-    # the moved mask speaks through the sure pixels. (Making strong key-frame colours sure too
+    ratio = colour.log_ratio(image[y0:y1, x0:x1])
+    # The moved mask speaks through the sure pixels. (Making strong key-frame colours sure too
     # helped dog-agility a little and broke dog, whose coat is the colour of the dry grass.)
     labels = np.full(prior_c.shape, cv2.GC_BGD, np.uint8)
-    labels[outer_c] = cv2.GC_PR_BGD
+    labels[outside <= radius] = cv2.GC_PR_BGD
     labels[prior_c] = cv2.GC_PR_FGD
-    labels[inner_c & (ratio > 0)] = cv2.GC_FGD
+    labels[(inside > settings.work(settings.inner_radius)) & (ratio > 0)] = cv2.GC_FGD
     # The graph has no pixels beyond the frame, so a region glued to the frame's border pays for
     # half a boundary; the border itself is background except where the moved mask reaches it.
     border = np.zeros(prior_c.shape, bool)
@@ -147,28 +168,47 @@ def cut(image, prior, colour, settings, speed=0.0, odds=None):
     labels[border & (outside > settings.work(settings.edge_reach))] = cv2.GC_BGD
     is_subject = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     if is_subject.all() or not is_subject.any():
-        return prior
-    # The background GMM comes from this frame's sure background near the subject (it changes
-    # as the camera moves, and the band may hold subject); the subject's is the key frames', frozen.
-    sure = labels == cv2.GC_BGD
-    if sure.sum() < 64:
-        sure = (labels == cv2.GC_BGD) | (labels == cv2.GC_PR_BGD)
-    if sure.sum() < 8:  # the band fills the frame: no background to learn from
         return None
-    features = colour.features(crop, None if odds is None else odds[y0:y1, x0:x1])
-    background_gmm = fit_gmm(features[sure], seed=settings.seed)
+    return Trimap((y0, y1, x0, x1), labels, inside - outside)
+
+
+def _in_frame(crop_mask, box, shape):
+    y0, y1, x0, x1 = box
+    result = np.zeros(shape, bool)
+    result[y0:y1, x0:x1] = crop_mask
+    return result
+
+
+def cut(image, prior, colour, settings, speed=0.0, odds=None):
+    """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool,
+    or None when GrabCut cannot run on the frame's colours.
+
+    `speed` (full-frame px per frame) widens the band where the cut may move the edge; `odds`
+    (per pixel of `image`, or None) is extra subject evidence for the feature image (the
+    background plate's)."""
+    radius = settings.work(min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius))
+    region = trimap(image, prior, colour, settings, radius)
+    if region is None:
+        return prior
+    sample = region.background_sample()
+    if sample is None:  # the band fills the frame: no background to learn from
+        return None
+    y0, y1, x0, x1 = region.box
+    features = colour.features(np.ascontiguousarray(image[y0:y1, x0:x1]), None if odds is None else odds[y0:y1, x0:x1])
+    # With both models frozen GrabCut decides the probable pixels from colour and edges alone;
+    # the subject's model is the key frames', the background's this frame's.
+    background_gmm = fit_gmm(features[sample], seed=settings.seed)
+    labels = region.labels
     try:
         cv2.grabCut(features, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
     except cv2.error:  # a degenerate colour model (GrabCut asserts on it): no cut for this frame
         return None
-    result = np.zeros((height, width), bool)
-    result[y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
-    return result
+    return _in_frame((labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD), region.box, prior.shape)
 
 
 def refine_edges(image, mask, colour, settings):
     """The full-size mask of the working-scale cut `mask` (bool) cut again at `refine_scale`
-    within `refine_band` px of its edge, or None when GrabCut cannot run there.
+    within `refine_band` px of its edge, or None when it cannot be cut there.
 
     The propagation needs the coarse working scale: at 0.5 instead of 0.35 the whole cut lets
     in background of the subject's colour (sand under a horse, grass by a dog) that GrabCut's
@@ -177,16 +217,42 @@ def refine_edges(image, mask, colour, settings):
     working pixel, though: thin legs and hooves drop out and gaps between legs close. A second
     cut at the finer scale, allowed to move the edge only within the band (the subject's own
     colour model, its sure interior the coarse cut eroded by half the band), gets the detail
-    back without the leaks (docs/segmentation.md, step 16). Only the output is refined; the
-    next frame is still propagated from the coarse cut."""
+    back without the leaks (docs/segmentation.md, step 16). `refine_cut="filter"` makes that cut
+    a filter of the colours (core/segment_edge, step 20): higher J on every benchmark clip but
+    DAVIS dog and about twice the segmentation's speed, but its ragged outlines and closed leg
+    gaps track worse, so GrabCut stays the default. Only the output is refined; the next frame
+    is still propagated from the coarse cut."""
     fine = replace(settings, work_scale=settings.refine_scale, outer_radius=settings.refine_band,
                    inner_radius=settings.refine_band / 2, motion_gain=0.0)
     shape = work_shape_of(image.shape, fine)
     prior = _resized(mask, shape)
-    result = cut(cv2.resize(image, shape[::-1], interpolation=cv2.INTER_AREA), prior, colour, fine)
+    # The filter scores the same on a bilinear resize, 1.6 ms a frame cheaper; the graph cut's
+    # figures (the tracker's ten-seed ones too) were measured on the area average.
+    graph = settings.refine_cut == "graph"
+    small = cv2.resize(image, shape[::-1], interpolation=cv2.INTER_AREA if graph else cv2.INTER_LINEAR)
+    result = (cut if graph else _filtered_cut)(small, prior, colour, fine)
     if result is None:
         return None
     return _resized(tidied(result, prior, fine), image.shape[:2])
+
+
+def _filtered_cut(image, prior, colour, settings):
+    """`cut`'s result by the filter of core/segment_edge instead of GrabCut (the finer cut's
+    scale in `settings`, its refine_* for the filter)."""
+    region = trimap(image, prior, colour, settings, settings.work(settings.outer_radius))
+    if region is None:
+        return prior
+    sample = region.background_sample()
+    if sample is None:
+        return None
+    y0, y1, x0, x1 = region.box
+    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
+    features = colour.features(crop)
+    subject = filtered_labels(crop, features, region.sure(cv2.GC_FGD), region.sure(cv2.GC_BGD),
+                              region.signed_distance, colour.subject_gmm,
+                              fit_gmm(features[sample], seed=settings.seed), settings.work(settings.refine_radius),
+                              settings.refine_hold, settings.refine_hold_px * settings.work_scale)
+    return _in_frame(subject, region.box, prior.shape)
 
 
 def _resized(mask, shape):

@@ -63,6 +63,13 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
                                description="How far (frame pixels) the Edge Scale's cut may move the edge either "
                                            "side: wider brings back lower legs and hooves the Working Scale lost, "
                                            "at more time; narrower keeps out more background of the animal's colour")
+    refine_cut: EnumProperty(name="Edge Cut", default=SegmentSettings().refine_cut,
+                             items=[("graph", "Graph Cut", "GrabCut: smooth outlines with the gaps between legs "
+                                                           "open, what the tracker does best on"),
+                                    ("filter", "Filter", "Colours smoothed along the footage's edges: about twice "
+                                                         "as fast and closer to the animal's outline, but ragged "
+                                                         "edges and closed leg gaps make tracking worse")],
+                             description="How the Edge Scale's cut decides the edge")
     seed: IntProperty(name="Seed", default=SegmentSettings().seed, min=0,
                       description="Of the colour models' random sampling: the same seed gives the same masks; "
                                   "another shows how much the masks depend on chance")
@@ -76,7 +83,7 @@ class CONTOUR_MOCAP_PG_segment(bpy.types.PropertyGroup):
 def segment_settings(settings):
     """The core's SegmentSettings from the clip's segmentation properties."""
     return SegmentSettings(work_scale=settings.work_scale, refine_scale=settings.refine_scale,
-                           refine_band=settings.refine_band, seed=settings.seed)
+                           refine_band=settings.refine_band, refine_cut=settings.refine_cut, seed=settings.seed)
 
 
 def cache_folder(clip, settings):

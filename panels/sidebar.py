@@ -69,6 +69,7 @@ def draw_mask_options(layout, context):
     layout.prop(settings, "work_scale")
     layout.prop(settings, "refine_scale")
     layout.prop(settings, "refine_band")
+    layout.prop(settings, "refine_cut")
     layout.prop(settings, "seed")
     layout.prop(settings, "stroke_width")
     row = layout.row(align=True)

@@ -234,6 +234,25 @@ def test_command_reads_a_video(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == [f"{i:05d}.png" for i in range(4)]
 
 
+def test_command_edge_cut_picks_how_the_edge_is_decided(tmp_path):
+    """`--refine-cut filter` writes the filter's masks (other than the graph cut's, both close to
+    the truth); an unknown way is refused by name."""
+    first = data_path("davis2016_480p", "Annotations", "480p", "dog", "00000.png")
+
+    def second_mask(*option):
+        out = tmp_path / "_".join(option or ("default",))
+        done = _command("--frames", frames_dir("dog"), "--init-mask", first, "--out", out, "--end", 2, *option)
+        assert done.returncode == 0, done.stderr
+        return cv2.imread(str(out / "00002.png"), cv2.IMREAD_GRAYSCALE) > 0
+
+    graph, filtered = second_mask(), second_mask("--refine-cut", "filter")
+    assert (graph != filtered).any()
+    assert min(jaccard(graph, truth("dog", "00002")), jaccard(filtered, truth("dog", "00002"))) > 0.8
+    refused = _command("--frames", frames_dir("dog"), "--init-mask", first, "--out", tmp_path / "no",
+                       "--refine-cut", "watershed")
+    assert refused.returncode != 0 and "refine-cut" in refused.stderr
+
+
 def test_command_reports_a_wrong_size_mask(tmp_path):
     small = tmp_path / "small.png"
     cv2.imwrite(str(small), np.full((10, 10), 255, np.uint8))
@@ -282,13 +301,15 @@ def test_trimming_thin_parts_keeps_thin_legs_and_drops_a_one_pixel_strip():
         assert cols[0] >= xs.min() - settings.thin_reach - 1 and cols[-1] <= xs.max() + settings.thin_reach + 1
 
 
-def test_edge_refinement_moves_only_the_output_edge_near_it_and_towards_the_truth():
-    """The second, finer cut changes each frame's output only within `refine_band` outside the
-    coarse cut's edge, never the propagation (the same flags, the same coarse cut to refine on
-    the next frame), and on dog-agility's blurred legs it scores closer to the ground truth."""
+@pytest.mark.parametrize("refine_cut", ["filter", "graph"])
+def test_edge_refinement_moves_only_the_output_edge_near_it_and_towards_the_truth(refine_cut):
+    """The second, finer cut (either way of deciding it) changes each frame's output only within
+    `refine_band` outside the coarse cut's edge, never the propagation (the same flags, the same
+    coarse cut to refine on the next frame), and on dog-agility's blurred legs it scores closer
+    to the ground truth."""
     source = FrameSource(frames_dir("dog-agility"))
     keys = {0: truth("dog-agility", source.names[0])}
-    refined_settings = SegmentSettings()
+    refined_settings = SegmentSettings(refine_cut=refine_cut)
     coarse_settings = SegmentSettings(refine_scale=0.0)
     assert refined_settings.refine_scale > refined_settings.work_scale
 
@@ -347,6 +368,10 @@ def test_bad_edge_refinement_settings_are_named():
         SegmentSettings(refine_band=1.0)
     with pytest.raises(InputError, match="correction_inset"):
         SegmentSettings(correction_inset=-1.0)
+    with pytest.raises(InputError, match="refine_cut"):
+        SegmentSettings(refine_cut="watershed")
+    with pytest.raises(InputError, match="refine_radius"):
+        SegmentSettings(refine_radius=0.5)
 
 
 @pytest.fixture(scope="module")

@@ -113,6 +113,27 @@ def test_the_edge_band_reaches_the_cut(blender, clip, tmp_path):
     wide, narrow = masks(SegmentSettings().refine_band), masks(4.0)
     assert wide[0] == narrow[0] and all(w != n for w, n in zip(wide[1:], narrow[1:]))
 
+
+def test_the_edge_cut_reaches_the_cut(blender, clip, tmp_path):
+    """Segment Subject's Edge Cut picks how the finer edge cut decides: the core gets the
+    property's value, the graph cut is the default, and the filter writes other masks after the
+    key frame."""
+    from contour_mocap.operators.segment import segment_settings
+
+    bpy = blender
+    settings = _six_frames_from_the_truth(bpy, clip)
+    assert settings.refine_cut == SegmentSettings().refine_cut == "graph"
+
+    def masks(way):
+        settings.refine_cut = way
+        assert segment_settings(settings).refine_cut == way
+        assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
+        folder = tmp_path / settings.cache_dir[2:]
+        return [(folder / f"{i:05d}.png").read_bytes() for i in range(6)]
+
+    graph, filtered = masks("graph"), masks("filter")
+    assert graph[0] == filtered[0] and all(g != f for g, f in zip(graph[1:], filtered[1:]))
+
 def test_segment_from_a_box(blender, clip, tmp_path):
     bpy = blender
     settings = clip.contour_mocap_segment
