@@ -93,24 +93,26 @@ def test_the_seed_reaches_the_cut_and_the_same_seed_gives_the_same_masks(blender
 
 
 
+def _masks_with(bpy, settings, tmp_path, name, value):
+    """The six cached masks (bytes) of a run with the clip's segmentation property `name` set
+    to `value`, checked to reach the core's settings."""
+    from contour_mocap.operators.segment import segment_settings
+
+    setattr(settings, name, value)
+    assert getattr(segment_settings(settings), name) == value
+    assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
+    folder = tmp_path / settings.cache_dir[2:]
+    return [(folder / f"{i:05d}.png").read_bytes() for i in range(6)]
+
+
 def test_the_edge_band_reaches_the_cut(blender, clip, tmp_path):
     """Segment Subject's Edge Band is how far the finer edge cut may move the edge: the core gets
     the property's value, and a narrower band writes other masks after the key frame (the key
     is the artist's)."""
-    from contour_mocap.operators.segment import segment_settings
-
-    bpy = blender
-    settings = _six_frames_from_the_truth(bpy, clip)
+    settings = _six_frames_from_the_truth(blender, clip)
     assert settings.refine_band == SegmentSettings().refine_band
-
-    def masks(band):
-        settings.refine_band = band
-        assert segment_settings(settings).refine_band == band
-        assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
-        folder = tmp_path / settings.cache_dir[2:]
-        return [(folder / f"{i:05d}.png").read_bytes() for i in range(6)]
-
-    wide, narrow = masks(SegmentSettings().refine_band), masks(4.0)
+    wide = _masks_with(blender, settings, tmp_path, "refine_band", SegmentSettings().refine_band)
+    narrow = _masks_with(blender, settings, tmp_path, "refine_band", 4.0)
     assert wide[0] == narrow[0] and all(w != n for w, n in zip(wide[1:], narrow[1:]))
 
 
@@ -118,20 +120,10 @@ def test_the_edge_cut_reaches_the_cut(blender, clip, tmp_path):
     """Segment Subject's Edge Cut picks how the finer edge cut decides: the core gets the
     property's value, the graph cut is the default, and the filter writes other masks after the
     key frame."""
-    from contour_mocap.operators.segment import segment_settings
-
-    bpy = blender
-    settings = _six_frames_from_the_truth(bpy, clip)
+    settings = _six_frames_from_the_truth(blender, clip)
     assert settings.refine_cut == SegmentSettings().refine_cut == "graph"
-
-    def masks(way):
-        settings.refine_cut = way
-        assert segment_settings(settings).refine_cut == way
-        assert bpy.ops.contour_mocap.segment() == {'FINISHED'}
-        folder = tmp_path / settings.cache_dir[2:]
-        return [(folder / f"{i:05d}.png").read_bytes() for i in range(6)]
-
-    graph, filtered = masks("graph"), masks("filter")
+    graph = _masks_with(blender, settings, tmp_path, "refine_cut", "graph")
+    filtered = _masks_with(blender, settings, tmp_path, "refine_cut", "filter")
     assert graph[0] == filtered[0] and all(g != f for g, f in zip(graph[1:], filtered[1:]))
 
 def test_segment_from_a_box(blender, clip, tmp_path):
