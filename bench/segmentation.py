@@ -89,23 +89,33 @@ def jaccard(a, b):
     return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
 
 
+def outline_length(mask):
+    """Length (px) of every outline of a bool mask, holes' included."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    return sum(cv2.arcLength(contour, True) for contour in contours)
+
+
 def run(clip, correction_every=0, settings=SegmentSettings()):
-    """Per-frame J of the non-key frames, seconds of the loop, and the flagged frames."""
+    """Per-frame J of the non-key frames, seconds of the loop, the flagged frames, and per
+    frame the mask's outline length over the ground truth's: J does not see a ragged outline
+    or a closed gap between legs, and the tracker does (docs/segmentation.md, step 20)."""
     source = clip.source
     keys = {0: clip.truth(0)}
     if correction_every:
         for index in range(correction_every, len(source), correction_every):
             keys[index] = clip.truth(index)
     frames = ((i, image) for i, _, image in source.frames())
-    per_frame, flagged = {}, []
+    per_frame, outlines, flagged = {}, {}, []
     start = time.perf_counter()
     for result in propagate(frames, keys, settings, plate=clip_plate(source, settings)):
         if not result.key:
-            per_frame[result.index] = jaccard(result.mask, clip.truth(result.index))
+            truth = clip.truth(result.index)
+            per_frame[result.index] = jaccard(result.mask, truth)
+            outlines[result.index] = outline_length(result.mask) / max(outline_length(truth), 1.0)
         if result.flagged:
             flagged.append(result.index)
     seconds = time.perf_counter() - start
-    return per_frame, seconds, len(source), flagged
+    return per_frame, seconds, len(source), flagged, outlines
 
 
 def strokes_from_truth(mask, truth, min_area=50, per_region=3, radius=4):
@@ -211,12 +221,12 @@ def main(argv=None):
     for clip in clips:
         sequence = clip.name
         cv2.setNumThreads(1)
-        per_frame, seconds, count, flagged = run(clip, 0, settings)
+        per_frame, seconds, count, flagged, outlines = run(clip, 0, settings)
         seeded = [float(np.mean(list(per_frame.values())))]
         for seed in range(1, args.seeds):
-            other, _, _, _ = run(clip, 0, dataclasses.replace(settings, seed=seed))
+            other = run(clip, 0, dataclasses.replace(settings, seed=seed))[0]
             seeded.append(float(np.mean(list(other.values()))))
-        corrected, _, _, flagged_corrected = run(clip, 20, settings)
+        corrected, _, _, flagged_corrected, _ = run(clip, 20, settings)
         stroked = run_with_strokes(clip, 20, settings)
         one_wall, one_cpu = speed(clip, 1, settings)
         all_wall, all_cpu = speed(clip, all_threads, settings)
@@ -224,6 +234,7 @@ def main(argv=None):
             "frames": count,
             "mean_j": float(np.mean(list(per_frame.values()))),
             "mean_j_by_seed": seeded,
+            "mean_outline_ratio": float(np.mean(list(outlines.values()))),
             "mean_j_corrected_every_20": float(np.mean(list(corrected.values()))),
             "mean_j_strokes_every_20": float(np.mean(list(stroked.values()))),
             "per_frame_j": {str(k): round(v, 4) for k, v in per_frame.items()},
@@ -241,6 +252,7 @@ def main(argv=None):
         print(f"{sequence}: mean J {figures['mean_j']:.3f}; one correction every 20 frames: "
               f"{figures['mean_j_corrected_every_20']:.3f} (ground-truth mask), "
               f"{figures['mean_j_strokes_every_20']:.3f} (strokes); flagged {flagged}")
+        print(f"  outline length over the ground truth's: {figures['mean_outline_ratio']:.3f} (mean over frames)")
         if len(seeded) > 1:
             print(f"  mean J over {len(seeded)} seeds: {np.mean(seeded):.3f} ({min(seeded):.3f}-{max(seeded):.3f})")
         print(f"  speed: {one_wall:.1f} fps one thread ({one_cpu:.1f} by CPU time), "
