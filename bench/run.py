@@ -188,7 +188,8 @@ def run(args):
     finished = time.perf_counter()
     report = {"dataset": dataset.name, "reference": reference, "solver": args.solver, "motion": options["motion"],
               "seg_scale": args.seg_scale, "seg_seed": args.seg_seed, "seg_band": args.seg_band,
-              "seg_edge_cut": args.seg_edge_cut, "true_masks": args.true_masks, "tracker_settings": settings, "frames": len(result["frames"]),
+              "seg_edge_cut": args.seg_edge_cut, "true_masks": args.true_masks, "tracker_settings": settings,
+              "frames": len(result["frames"]),
               **score(dataset, result, reference),
               "total_seconds": finished - built, "dataset_seconds": built - started,
               "peak_rss_mb": peak_rss_mb()}
