@@ -179,14 +179,14 @@ def _in_frame(crop_mask, box, shape):
     return result
 
 
-def cut(image, prior, colour, settings, speed=0.0, odds=None):
-    """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool,
-    or None when GrabCut cannot run on the frame's colours.
-
-    `speed` (full-frame px per frame) widens the band where the cut may move the edge; `odds`
-    (per pixel of `image`, or None) is extra subject evidence for the feature image (the
-    background plate's)."""
-    radius = settings.work(min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius))
+def _decided(decide, image, prior, colour, settings, radius, odds=None):
+    """The cut of `image` (bool, the frame's shape) from the moved mask `prior` by `decide`,
+    shared by GrabCut and the filter: the trimap with a band `radius` px wide, this frame's
+    background GMM from its sure background (it changes as the camera moves, and the band may
+    hold subject; the subject's model is the key frames', frozen), then
+    `decide(crop, features, region, background_gmm)`, which labels the crop (bool) or gives
+    None. `prior` itself when the trimap has nothing to decide, None when there is no
+    background to learn from or `decide` gave None."""
     region = trimap(image, prior, colour, settings, radius)
     if region is None:
         return prior
@@ -194,16 +194,31 @@ def cut(image, prior, colour, settings, speed=0.0, odds=None):
     if sample is None:  # the band fills the frame: no background to learn from
         return None
     y0, y1, x0, x1 = region.box
-    features = colour.features(np.ascontiguousarray(image[y0:y1, x0:x1]), None if odds is None else odds[y0:y1, x0:x1])
-    # With both models frozen GrabCut decides the probable pixels from colour and edges alone;
-    # the subject's model is the key frames', the background's this frame's.
-    background_gmm = fit_gmm(features[sample], seed=settings.seed)
-    labels = region.labels
-    try:
-        cv2.grabCut(features, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
-    except cv2.error:  # a degenerate colour model (GrabCut asserts on it): no cut for this frame
-        return None
-    return _in_frame((labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD), region.box, prior.shape)
+    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
+    features = colour.features(crop, None if odds is None else odds[y0:y1, x0:x1])
+    subject = decide(crop, features, region, fit_gmm(features[sample], seed=settings.seed))
+    return None if subject is None else _in_frame(subject, region.box, prior.shape)
+
+
+def cut(image, prior, colour, settings, speed=0.0, odds=None):
+    """GrabCut of one frame (working scale) from the moved mask `prior` (bool); returns bool,
+    or None when GrabCut cannot run on the frame's colours.
+
+    `speed` (full-frame px per frame) widens the band where the cut may move the edge; `odds`
+    (per pixel of `image`, or None) is extra subject evidence for the feature image (the
+    background plate's)."""
+
+    def grabcut(crop, features, region, background_gmm):
+        # With both models frozen GrabCut decides the probable pixels from colour and edges alone.
+        labels = region.labels
+        try:
+            cv2.grabCut(features, labels, None, background_gmm, colour.subject_gmm.copy(), 1, cv2.GC_EVAL_FREEZE_MODEL)
+        except cv2.error:  # a degenerate colour model (GrabCut asserts on it): no cut for this frame
+            return None
+        return (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+
+    radius = settings.work(min(settings.outer_radius + settings.motion_gain * speed, settings.max_outer_radius))
+    return _decided(grabcut, image, prior, colour, settings, radius, odds)
 
 
 def refine_edges(image, mask, colour, settings):
@@ -239,20 +254,14 @@ def refine_edges(image, mask, colour, settings):
 def _filtered_cut(image, prior, colour, settings):
     """`cut`'s result by the filter of core/segment_edge instead of GrabCut (the finer cut's
     scale in `settings`, its refine_* for the filter)."""
-    region = trimap(image, prior, colour, settings, settings.work(settings.outer_radius))
-    if region is None:
-        return prior
-    sample = region.background_sample()
-    if sample is None:
-        return None
-    y0, y1, x0, x1 = region.box
-    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
-    features = colour.features(crop)
-    subject = filtered_labels(crop, features, region.sure(cv2.GC_FGD), region.sure(cv2.GC_BGD),
-                              region.signed_distance, colour.subject_gmm,
-                              fit_gmm(features[sample], seed=settings.seed), settings.work(settings.refine_radius),
-                              settings.refine_hold, settings.refine_hold_px * settings.work_scale)
-    return _in_frame(subject, region.box, prior.shape)
+
+    def filtered(crop, features, region, background_gmm):
+        return filtered_labels(crop, features, region.sure(cv2.GC_FGD), region.sure(cv2.GC_BGD),
+                               region.signed_distance, colour.subject_gmm, background_gmm,
+                               settings.work(settings.refine_radius), settings.refine_hold,
+                               settings.refine_hold_px * settings.work_scale)
+
+    return _decided(filtered, image, prior, colour, settings, settings.work(settings.outer_radius))
 
 
 def _resized(mask, shape):
