@@ -20,6 +20,7 @@ import numpy as np
 
 from contour_mocap.core import metrics
 from contour_mocap.core.errors import InputError
+from contour_mocap.core.segment import REFINE_CUTS
 from contour_mocap.core.silhouette_tracker import SilhouetteTrackerSettings
 
 from . import datasets, setting_overrides
@@ -50,7 +51,7 @@ def add_arguments(parser):
                              "how far a row's scores move by chance")
     parser.add_argument("--seg-band", type=float, default=None,
                         help="Segment Subject's Edge Band, frame px (default: the operator's own)")
-    parser.add_argument("--seg-edge-cut", choices=("filter", "graph"), default=None,
+    parser.add_argument("--seg-edge-cut", choices=REFINE_CUTS, default=None,
                         help="Segment Subject's Edge Cut (default: the operator's own)")
     parser.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
                         help="override a silhouette tracker setting for Track Forward (repeatable), e.g. "

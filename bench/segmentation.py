@@ -33,7 +33,7 @@ import numpy as np
 
 from contour_mocap.bench.datasets.contract import Dataset
 from contour_mocap.core.frames import FrameSource, reduced
-from contour_mocap.core.segment import SegmentSettings, propagate
+from contour_mocap.core.segment import REFINE_CUTS, SegmentSettings, propagate
 from contour_mocap.core.segment_init import correct_mask
 from contour_mocap.core.segment_run import clip_plate
 
@@ -205,7 +205,7 @@ def main(argv=None):
     parser.add_argument("--work-scale", type=float, default=SegmentSettings().work_scale)
     parser.add_argument("--refine-scale", type=float, default=SegmentSettings().refine_scale,
                         help="scale of the edge's second cut (step 16; 0: none)")
-    parser.add_argument("--refine-cut", choices=("filter", "graph"), default=SegmentSettings().refine_cut,
+    parser.add_argument("--refine-cut", choices=REFINE_CUTS, default=SegmentSettings().refine_cut,
                         help="how the edge's second cut decides (step 20): a filter of the colours, or GrabCut")
     parser.add_argument("--thin-width", type=int, default=SegmentSettings().thin_width,
                         help="working px below which parts far from the body are trimmed (1: no trimming)")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..core.errors import InputError
 from ..core.frames import FrameSource
-from ..core.segment import SegmentSettings, check_key_mask
+from ..core.segment import REFINE_CUTS, SegmentSettings, check_key_mask
 from ..core.segment_cache import MaskCache, read_mask
 from ..core.segment_run import SegmentRun
 
@@ -33,7 +33,7 @@ def add_arguments(parser):
                         help="fraction of the frame size each frame's edge is cut again at, close to it (0: not)")
     parser.add_argument("--refine-band", type=float, default=SegmentSettings().refine_band,
                         help="frame pixels the edge cut may move the edge either side (wider: thin legs back, slower)")
-    parser.add_argument("--refine-cut", choices=("filter", "graph"), default=SegmentSettings().refine_cut,
+    parser.add_argument("--refine-cut", choices=REFINE_CUTS, default=SegmentSettings().refine_cut,
                         help="how the edge cut decides: GrabCut (default; what the tracker does best on) or a "
                              "filter of the colours (about twice as fast, closer J, tracks worse)")
     parser.add_argument("--seed", type=int, default=SegmentSettings().seed,

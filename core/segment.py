@@ -23,6 +23,9 @@ from .segment_edge import filtered_labels
 from .segment_flow import MaskWarper
 from .segment_plate import log_odds, standing_out
 
+# How the finer cut decides the edge (`SegmentSettings.refine_cut`; every entry point offers these)
+REFINE_CUTS = ("filter", "graph")
+
 
 @dataclass(frozen=True)
 class SegmentSettings:
@@ -67,8 +70,8 @@ class SegmentSettings:
             raise InputError(f"refine_scale must be within 0..1 (0: no refinement), got {self.refine_scale}")
         if self.refine_band < 2:
             raise InputError("refine_band must be at least 2 pixels")
-        if self.refine_cut not in ("filter", "graph"):
-            raise InputError(f"refine_cut must be 'filter' or 'graph', got {self.refine_cut!r}")
+        if self.refine_cut not in REFINE_CUTS:
+            raise InputError(f"refine_cut must be {' or '.join(map(repr, REFINE_CUTS))}, got {self.refine_cut!r}")
         if self.refine_radius < 1 or self.refine_hold_px <= 0 or self.refine_hold < 0:
             raise InputError("refine_radius must be at least 1 pixel, refine_hold_px positive and refine_hold not negative")
         if self.correction_inset < 0:
