@@ -16,6 +16,7 @@ from functools import partial
 import cv2
 import numpy as np
 
+from .blas_threads import one_blas_thread
 from .errors import InputError
 from .in_order import InOrder
 from .segment_colour import RNG_SEED, ColourModel, fit_gmm
@@ -570,9 +571,14 @@ def finish_in_parallel(settings):
 
 def _propagated(frames, keys, settings, excluded, until_next_key, earlier_keys, plate):
     """propagate's FrameMasks: each frame's working-scale cut in turn here, its finishing on
-    worker threads (core/in_order) while the next frames are cut."""
+    worker threads (core/in_order) while the next frames are cut.
+
+    numpy's BLAS is held to one thread until the run ends (core.blas_threads): the filter's
+    colour densities are matrix products too small to gain from threads, and OpenBLAS spread
+    them over both cores and then spun on the second, so a run on one OpenCV thread took twice
+    its wall clock in CPU time, for no gain in speed."""
     propagator = None
-    with InOrder(finish_in_parallel(settings), workers=FINISHING_WORKERS) as finishing:
+    with one_blas_thread(), InOrder(finish_in_parallel(settings), workers=FINISHING_WORKERS) as finishing:
         try:
             for index, image in frames:
                 if propagator is None:

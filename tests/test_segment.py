@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from contour_mocap.bench.segmentation import DavisClip, run_with_strokes
-from contour_mocap.core import segment
+from contour_mocap.core import blas_threads, segment
 from contour_mocap.core.errors import InputError
 from contour_mocap.core.frames import FrameSource
 from contour_mocap.core.segment import SegmentSettings, check_key_mask, propagate, trim_thin
@@ -513,3 +513,27 @@ def test_a_run_stopped_early_keeps_its_frames_and_no_worker_threads(tmp_path, op
     assert run.finish()["frames"] == 8
     assert sorted(p.name for p in tmp_path.glob("*.png")) == [f"{i:05d}.png" for i in range(8)]
     assert not any(t.name.startswith("contour_mocap") for t in threading.enumerate())
+
+
+def test_numpy_blas_runs_on_one_thread_while_a_propagation_runs_and_gets_its_count_back():
+    """The filter's densities would otherwise spread over both cores and spin on the second."""
+    counts = blas_threads.controls()
+    assert counts, "numpy's OpenBLAS was not found beside numpy"
+    before = [get_count() for _, get_count in counts]
+    try:
+        for set_count, _ in counts:
+            set_count(2)
+        source = FrameSource(frames_dir("dog"))
+        frames = ((i, image) for i, _, image in source.frames(0, 3))
+        run = propagate(frames, {0: truth("dog", "00000")}, SegmentSettings(refine_cut="filter"))
+        seen = []
+        for result in run:
+            seen.append([get_count() for _, get_count in counts])
+            if result.index == 2:
+                break
+        run.close()
+        assert seen == [[1] * len(counts)] * 3
+        assert [get_count() for _, get_count in counts] == [2] * len(counts)
+    finally:
+        for (set_count, _), count in zip(counts, before):
+            set_count(count)
