@@ -36,3 +36,22 @@ def blender():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     ensure_registered()
     yield bpy
+
+
+@pytest.fixture
+def blas_counts():
+    """numpy's OpenBLAS set to two threads for a test, whatever the environment asked for, and
+    put back after; yields a function giving its thread counts now (one per OpenBLAS numpy
+    loaded)."""
+    from contour_mocap.core import blas_threads
+
+    counts = blas_threads.controls()
+    assert counts, "numpy's OpenBLAS was not found beside numpy"
+    before = [get_count() for _, get_count in counts]
+    for set_count, _ in counts:
+        set_count(2)
+    try:
+        yield lambda: [get_count() for _, get_count in counts]
+    finally:
+        for (set_count, _), count in zip(counts, before):
+            set_count(count)

@@ -132,19 +132,11 @@ def test_the_second_process_loads_the_package_under_the_extensions_name():
     assert matrix.strip() == str(euler_to_matrix(np.array([[0.0, 0.0, 1.0]]), "XYZ").round(3).tolist())
 
 
-def test_numpy_blas_runs_on_one_thread_within_a_step_and_gets_its_count_back():
+def test_numpy_blas_runs_on_one_thread_within_a_step_and_gets_its_count_back(blas_counts):
     # the pinned numpy wheel brings OpenBLAS: its count is found and set through the library
-    counts = blas_threads.controls()
-    assert counts, "numpy's OpenBLAS was not found beside numpy"
-    before = [get_count() for _, get_count in counts]
-    try:
-        for set_count, _ in counts:       # two, whatever the environment asked for
-            set_count(2)
-        with pytest.raises(ZeroDivisionError):
-            with blas_threads.one_blas_thread():
-                assert [get_count() for _, get_count in counts] == [1] * len(counts)
-                1 / 0
-        assert [get_count() for _, get_count in counts] == [2] * len(counts)
-    finally:
-        for (set_count, _), count in zip(counts, before):
-            set_count(count)
+    two = blas_counts()
+    with pytest.raises(ZeroDivisionError):
+        with blas_threads.one_blas_thread():
+            assert blas_counts() == [1] * len(two)
+            1 / 0
+    assert blas_counts() == two == [2] * len(two)

@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from contour_mocap.bench.segmentation import DavisClip, run_with_strokes
-from contour_mocap.core import blas_threads, segment
+from contour_mocap.bench.segmentation import DavisClip, jaccard, run_with_strokes
+from contour_mocap.core import segment
 from contour_mocap.core.errors import InputError
 from contour_mocap.core.frames import FrameSource
 from contour_mocap.core.segment import SegmentSettings, check_key_mask, propagate, trim_thin
@@ -31,10 +31,6 @@ def frames_dir(sequence):
 def truth(sequence, name):
     path = data_path("davis2016_480p", "Annotations", "480p", sequence, f"{name}.png")
     return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 127
-
-
-def jaccard(a, b):
-    return float(np.logical_and(a, b).sum() / np.logical_or(a, b).sum())
 
 
 @pytest.fixture(scope="module")
@@ -515,25 +511,16 @@ def test_a_run_stopped_early_keeps_its_frames_and_no_worker_threads(tmp_path, op
     assert not any(t.name.startswith("contour_mocap") for t in threading.enumerate())
 
 
-def test_numpy_blas_runs_on_one_thread_while_a_propagation_runs_and_gets_its_count_back():
+def test_numpy_blas_runs_on_one_thread_while_a_propagation_runs_and_gets_its_count_back(blas_counts):
     """The filter's densities would otherwise spread over both cores and spin on the second."""
-    counts = blas_threads.controls()
-    assert counts, "numpy's OpenBLAS was not found beside numpy"
-    before = [get_count() for _, get_count in counts]
-    try:
-        for set_count, _ in counts:
-            set_count(2)
-        source = FrameSource(frames_dir("dog"))
-        frames = ((i, image) for i, _, image in source.frames(0, 3))
-        run = propagate(frames, {0: truth("dog", "00000")}, SegmentSettings(refine_cut="filter"))
-        seen = []
-        for result in run:
-            seen.append([get_count() for _, get_count in counts])
-            if result.index == 2:
-                break
-        run.close()
-        assert seen == [[1] * len(counts)] * 3
-        assert [get_count() for _, get_count in counts] == [2] * len(counts)
-    finally:
-        for (set_count, _), count in zip(counts, before):
-            set_count(count)
+    source = FrameSource(frames_dir("dog"))
+    frames = ((i, image) for i, _, image in source.frames(0, 3))
+    run = propagate(frames, {0: truth("dog", "00000")}, SegmentSettings(refine_cut="filter"))
+    seen = []
+    for result in run:
+        seen.append(blas_counts())
+        if result.index == 2:
+            break
+    run.close()
+    assert seen == [[1] * len(seen[0])] * 3
+    assert blas_counts() == [2] * len(seen[0])

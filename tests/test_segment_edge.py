@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
+from contour_mocap.bench.segmentation import jaccard
 from contour_mocap.core.segment_colour import fit_gmm
 from contour_mocap.core.segment_edge import filtered_labels, gmm_log_likelihood
 
@@ -29,10 +30,6 @@ def _regions(coarse):
     inside = cv2.distanceTransform(coarse.astype(np.uint8), cv2.DIST_L2, 5)
     outside = cv2.distanceTransform((~coarse).astype(np.uint8), cv2.DIST_L2, 5)
     return inside > BAND, outside > BAND, inside - outside
-
-
-def jaccard(a, b):
-    return float(np.logical_and(a, b).sum() / np.logical_or(a, b).sum())
 
 
 def test_the_gmm_density_is_opencv_ems(dog_frame):
